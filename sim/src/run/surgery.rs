@@ -325,6 +325,18 @@ fn start_registrar(
     for (k, v) in isolation.env_vars() {
         cmd.env(k, v);
     }
+    // If this process dies without stopping it (SIGKILL, a crash), the registration process
+    // goes too, instead of publishing to nobody forever. (Linux sends the signal when the
+    // *thread* that started the child ends: here the one that runs the surgery and stops its
+    // registrars anyway.)
+    // SAFETY: the closure runs in the forked child before exec and only calls prctl, which is
+    // async-signal-safe; it allocates nothing and touches no lock.
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(&mut cmd, || {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
     let mut child = cmd
         .spawn()
         .map_err(|e| Error::Setup(format!("cannot start {}: {e}", exe.display())))?;
