@@ -667,6 +667,11 @@ impl Controller {
                         .ik_nearest(&out.robot_from_tool_target, &q_released, &self.cfg.ik)
             {
                 q_req = r.q_rad;
+                // The step's velocity as feed-forward, as for trajectories: without it the
+                // servos lag the setpoint by q̇/kp, and when a stop begins the gate's ramp (which
+                // feeds its own velocity forward) adds to that lag and speeds the arm up.
+                let inv_dt = if dt_s > 0.0 { 1.0 / dt_s } else { 0.0 };
+                qd_req = core::array::from_fn(|j| (q_req[j] - q_released[j]) * inv_dt);
             }
             context = MotionContext::Jog(jog_mode);
         }
