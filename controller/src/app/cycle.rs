@@ -453,7 +453,26 @@ impl Controller {
         }
     }
 
+    /// Refuses `cmd` for `why`, in the log as the mode machine's refusals are.
+    fn refuse(&mut self, now_ns: u64, cmd: OperatorCommand, why: &'static str) -> Reply {
+        self.telemetry.send(Telemetry::Refused {
+            t_s: self.t_s(now_ns),
+            refusal: crate::modes::Refusal {
+                command: cmd,
+                mode: self.modes.mode(),
+                why,
+            },
+        });
+        Reply {
+            command: cmd,
+            taken: false,
+            text: why,
+        }
+    }
+
     fn handle_command(&mut self, now_ns: u64, cmd: OperatorCommand) -> Reply {
+        // Refusals of the controller's own preconditions are logged here; the mode machine's
+        // are logged by `feed`.
         let refuse = |text| Reply {
             command: cmd,
             taken: false,
@@ -472,15 +491,19 @@ impl Controller {
                         self.exec.after_stop();
                         self.reply_mode(cmd)
                     }
-                    Err(e) => refuse(safety_error_text(e)),
+                    Err(e) => self.refuse(now_ns, cmd, safety_error_text(e)),
                 };
             }
             OperatorCommand::Start => {
                 if !self.ready() {
-                    return refuse("not ready: a registration or its trajectory is missing");
+                    return self.refuse(
+                        now_ns,
+                        cmd,
+                        "not ready: a registration or its trajectory is missing",
+                    );
                 }
                 if !self.start_job() {
-                    return refuse("no trajectory to start");
+                    return self.refuse(now_ns, cmd, "no trajectory to start");
                 }
             }
             OperatorCommand::AcceptRegistration => {
@@ -488,23 +511,27 @@ impl Controller {
                     let i = bone_index(bone);
                     let latest = self.intake.slot(bone).latest.map(|r| r.sequence);
                     if self.planned[i].as_ref().map(|p| p.sequence) != latest {
-                        return refuse("the new registration's trajectory is not planned yet");
+                        return self.refuse(
+                            now_ns,
+                            cmd,
+                            "the new registration's trajectory is not planned yet",
+                        );
                     }
                     self.intake.accept(bone);
                     self.swap_in(bone);
                 }
             }
             OperatorCommand::JogOn(JogMode::InPlane) if self.jog_plane().is_none() => {
-                return refuse("in-plane jog needs a registered plane");
+                return self.refuse(now_ns, cmd, "in-plane jog needs a registered plane");
             }
             OperatorCommand::JogOn(_) if self.modes.mode() != Mode::Jog => {
                 // The bias is taken with the tool free, before the surgeon pushes.
                 if let Err(e) = self.gate.tare(&self.wrench.sensor) {
-                    return refuse(safety_error_text(e));
+                    return self.refuse(now_ns, cmd, safety_error_text(e));
                 }
             }
             OperatorCommand::Resume if self.gate.released_qd().iter().any(|v| *v != 0.0) => {
-                return refuse("the arm is still coming to rest");
+                return self.refuse(now_ns, cmd, "the arm is still coming to rest");
             }
             OperatorCommand::Resume
                 if self.modes.mode() == Mode::Paused
