@@ -3,6 +3,7 @@
 //! campaigns built on it.
 
 pub mod cut;
+pub mod faults;
 pub mod job;
 pub mod rig;
 pub mod surgery;

@@ -242,7 +242,7 @@ pub fn true_pose(
         * Isometry3::from_parts(Translation3::identity(), rot)
 }
 
-fn write_points_csv(path: &Path, pts: &[Point3<f64>]) -> Result<(), Error> {
+pub(crate) fn write_points_csv(path: &Path, pts: &[Point3<f64>]) -> Result<(), Error> {
     let mut text = String::from("x,y,z\n");
     for p in pts {
         text.push_str(&format!(
@@ -256,10 +256,10 @@ fn write_points_csv(path: &Path, pts: &[Point3<f64>]) -> Result<(), Error> {
 }
 
 /// The registration processes, stopped (SIGTERM) when dropped.
-struct Registrars(Vec<(Bone, Child)>);
+pub(crate) struct Registrars(pub(crate) Vec<(Bone, Child)>);
 
 impl Registrars {
-    fn stop(&mut self) {
+    pub(crate) fn stop(&mut self) {
         for (_, c) in &mut self.0 {
             let pid = c.id() as libc::pid_t;
             // SAFETY: `kill` with a pid of a child we spawned and still own (not yet waited
@@ -284,7 +284,7 @@ impl Drop for Registrars {
 /// Starts `tka-register register … --publish` for one bone and waits until its result file
 /// exists (the registration is done and published).
 #[allow(clippy::too_many_arguments)]
-fn start_registrar(
+pub(crate) fn start_registrar(
     exe: &Path,
     bone: Bone,
     model: &Path,
