@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 mod bone;
 mod cut;
 mod digitize;
+mod faults;
 mod surgery;
 
 /// The TKA simulator's command line.
@@ -34,6 +35,8 @@ enum Command {
     /// The simulated TKA end to end: digitize, register (its own processes, over iceoryx2),
     /// mill every plane, measure.
     Surgery(surgery::Args),
+    /// The fault campaign: inject every fault, check the reaction, stop time, cut and log.
+    Faults(faults::Args),
 }
 
 fn main() -> ExitCode {
@@ -43,6 +46,7 @@ fn main() -> ExitCode {
         Command::Digitize(args) => digitize::run(&args),
         Command::Cut(args) => cut::run(&args).map_err(Into::into),
         Command::Surgery(args) => surgery::run(&args).map_err(Into::into),
+        Command::Faults(args) => faults::run(&args).map_err(Into::into),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
