@@ -1,0 +1,148 @@
+//! The fault campaign in process, on simulated time: each fault injected into the controller's
+//! real loop on the simulated arm, sensor and tibia (mid-cut on the finishing layer, or in
+//! force-guided jog), and the plan faults. Every test asserts the scenario's checks — the
+//! reaction, the stop time against its category's bound, the burr within 0.1 mm of the plane,
+//! nothing removed outside the prism, the reason in the controller's log — and pins the reason.
+//! The same scenarios are `tka-sim faults` (`sim::run::faults`).
+//!
+//! The killed registration process and the serial link are in `faults_ipc.rs` and
+//! `faults_serial.rs` (they run on the wall clock, one at a time).
+
+// Test code: a failed unwrap or expect is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use sim::run::faults::{Fault, FaultResult, Reaction};
+
+fn passed(fault: Fault) -> FaultResult {
+    let r = tests::run_fault(fault).unwrap();
+    assert!(r.passed, "{}", tests::describe(&r));
+    r
+}
+
+fn check_ok(r: &FaultResult, name: &str) {
+    let c = r
+        .check(name)
+        .unwrap_or_else(|| panic!("{}: no check {name}", r.fault));
+    assert!(c.ok, "{}: {}: {}", r.fault, name, c.detail);
+}
+
+#[test]
+fn a_new_registration_mid_cut_pauses_on_the_path_until_accepted() {
+    let r = passed(Fault::NewRegistration);
+    assert_eq!(r.expected_reaction, Reaction::Pause);
+    assert!(
+        r.reason.starts_with("new_registration (tibia)"),
+        "{}",
+        r.reason
+    );
+    check_ok(&r, "at rest on the path");
+    // Resume is refused until the operator accepts the new registration.
+    assert_eq!(
+        r.check("waits for the operator").map(|c| c.detail.as_str()),
+        Some("resume refused after a second at rest")
+    );
+}
+
+#[test]
+fn a_corrupt_registration_message_is_rejected_and_pauses() {
+    let r = passed(Fault::CorruptRegistration);
+    assert!(r.reason.ends_with("registration_checksum"), "{}", r.reason);
+    check_ok(&r, "registration in use kept");
+}
+
+#[test]
+fn a_nan_registration_message_is_rejected_and_pauses() {
+    let r = passed(Fault::NanRegistration);
+    assert!(
+        r.reason.ends_with("registration_not_finite"),
+        "{}",
+        r.reason
+    );
+    check_ok(&r, "registration in use kept");
+}
+
+#[test]
+fn a_stale_force_sensor_stops_category_2() {
+    let r = passed(Fault::ForceSensorStale);
+    assert_eq!(r.reason, "wrench_stale");
+    assert_eq!(r.expected_reaction, Reaction::StopCat2);
+    // Detected when the samples are older than the gate allows (20 cycles at 1 kHz).
+    let d = r.detected_ms.unwrap();
+    assert!((19.0..=22.0).contains(&d), "{d} ms");
+}
+
+#[test]
+fn a_disconnected_force_sensor_is_a_fault_that_brakes_to_a_hold() {
+    let r = passed(Fault::ForceSensorDisconnected);
+    assert_eq!(r.reason, "force_sensor_fault");
+    assert_eq!(r.expected_reaction, Reaction::FaultHold);
+}
+
+#[test]
+fn a_force_spike_above_the_cutting_limit_stops_category_2() {
+    let r = passed(Fault::ForceSpike);
+    assert_eq!(r.reason, "cutting_overload");
+}
+
+#[test]
+fn a_silent_robot_link_is_stopped_by_the_servo_watchdog() {
+    let r = passed(Fault::RobotLinkTimeout);
+    assert_eq!(r.reason, "robot_link_fault");
+    assert_eq!(r.expected_reaction, Reaction::ServoWatchdog);
+}
+
+#[test]
+fn a_streak_of_loop_overruns_stops_category_1() {
+    let r = passed(Fault::LoopOverruns);
+    assert_eq!(r.reason, "overrun_streak");
+    assert_eq!(r.expected_reaction, Reaction::StopCat1);
+}
+
+#[test]
+fn the_emergency_stop_drops_the_drives_in_the_same_cycle() {
+    let r = passed(Fault::EmergencyStop);
+    assert_eq!(r.reason, "estop");
+    check_ok(&r, "drives off in the same cycle");
+    assert_eq!(r.detected_ms, Some(0.0));
+}
+
+#[test]
+fn releasing_the_enabling_device_in_jog_stops_without_speeding_up() {
+    // Before the jog sent its velocity feed-forward, the servos lagged the setpoint and the
+    // stopping ramp's feed-forward came on top: the arm sped up to twice its speed while
+    // "stopping" (campaign finding, fixed in controller/src/app/cycle.rs).
+    let r = passed(Fault::EnablingReleasedInJog);
+    assert_eq!(r.reason, "enabling_released");
+    check_ok(&r, "slows down while stopping");
+    check_ok(&r, "released at speed");
+}
+
+#[test]
+fn a_joint_limit_approached_in_jog_stops_inside_the_hard_limit() {
+    let r = passed(Fault::JointLimit);
+    assert_eq!(r.reason, "joint_position_limit");
+    check_ok(&r, "joint limit respected");
+}
+
+#[test]
+fn the_workspace_boundary_approached_in_jog_is_never_crossed() {
+    let r = passed(Fault::WorkspaceBoundary);
+    check_ok(&r, "workspace respected");
+}
+
+#[test]
+fn an_unreachable_plan_is_refused_naming_the_waypoint() {
+    let r = passed(Fault::UnreachablePlan);
+    assert!(
+        r.reason.contains("layer") && r.reason.contains("at CT ("),
+        "{}",
+        r.reason
+    );
+    assert_eq!(r.stop_ms, Some(0.0));
+}
+
+#[test]
+fn a_plan_with_a_bad_plane_is_refused_naming_the_field() {
+    let r = passed(Fault::BadPlane);
+    assert!(r.reason.contains(": planes[0].normal: "), "{}", r.reason);
+}
