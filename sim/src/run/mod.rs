@@ -4,6 +4,7 @@
 
 pub mod campaign;
 pub mod cut;
+pub mod faults;
 pub mod job;
 pub mod jog;
 pub mod rig;

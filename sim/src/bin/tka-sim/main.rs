@@ -10,6 +10,7 @@ mod bone;
 mod campaign;
 mod cut;
 mod digitize;
+mod faults;
 mod jog;
 mod surgery;
 
@@ -40,6 +41,8 @@ enum Command {
     Campaign(campaign::Args),
     /// Force-guided jog: scripted hand pushes in each constraint mode, and its safe edges.
     Jog(jog::Args),
+    /// The fault campaign: inject every fault, check the reaction, stop time, cut and log.
+    Faults(faults::Args),
 }
 
 fn main() -> ExitCode {
@@ -57,6 +60,7 @@ fn main() -> ExitCode {
         Command::Surgery(args) => surgery::run(&args).map_err(Into::into),
         Command::Campaign(args) => campaign::run(&args).map_err(Into::into),
         Command::Jog(args) => jog::run(&args).map_err(Into::into),
+        Command::Faults(args) => faults::run(&args).map_err(Into::into),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
