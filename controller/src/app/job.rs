@@ -90,11 +90,13 @@ pub fn plan_bone(
         sequence,
         message,
     };
+    // Timed against the gate's joint speeds, not the arm's, so the gate never has to slow
+    // the path down.
     let planned = plan_trajectory(
         &bone_plan.plan,
         &bone_plan.model_m,
         robot_from_ct,
-        arm,
+        &(*arm).with_limits(crate::app::gated_limits(arm)),
         &ReachOptions::default(),
     )
     .map_err(|e| fail(e.to_string()))?;

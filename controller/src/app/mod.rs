@@ -17,7 +17,7 @@ pub use runner::{LoopHooks, LoopLimits, LoopReport, NoHooks, run_loop};
 
 use safety::{GateConfig, JogConfig, StopCategory};
 
-use crate::kinematics::{IkOptions, Puma560};
+use crate::kinematics::{IkOptions, JointLimits, Puma560};
 use crate::plan::Tool;
 
 /// Errors of setting the controller up. (The cycle itself has none: hardware errors become
@@ -72,16 +72,23 @@ pub struct ControllerConfig {
 
 /// Joint speed caps of the gate, rad/s: surgical speeds, well under the arm's limits, so that
 /// the stopping distance from full speed (which the joint margins must cover) stays small.
-pub const GATE_JOINT_SPEED_RAD_S: [f64; 6] = [0.5, 0.5, 0.5, 1.0, 1.0, 1.0];
-/// Joint margins of the gate, rad (cover `v²/2a + v·dt_max` at the caps above).
-pub const GATE_JOINT_MARGIN_RAD: [f64; 6] = [
-    4.0 * core::f64::consts::PI / 180.0,
-    4.0 * core::f64::consts::PI / 180.0,
-    4.0 * core::f64::consts::PI / 180.0,
-    7.0 * core::f64::consts::PI / 180.0,
-    7.0 * core::f64::consts::PI / 180.0,
-    7.0 * core::f64::consts::PI / 180.0,
-];
+/// The planner times trajectories against these caps too ([`gated_limits`]), so that a
+/// planned path never meets the gate's speed limit.
+pub const GATE_JOINT_SPEED_RAD_S: [f64; 6] = [0.5, 0.5, 0.5, 0.7, 0.7, 0.7];
+/// Joint margins of the gate, rad: they cover the stopping distance `v²/2a + v·dt_max` from
+/// the caps above (at the Puma's accelerations: 3.0° for joints 1–3 and 3.1° for the wrist
+/// at 1 kHz, where `dt_max` is 10 ms; 3.9° and 4.3° at 250 Hz, where it is 40 ms), and they
+/// are narrower than the planner's 5° ([`crate::path::ReachOptions::limit_margin_rad`]), so
+/// that whatever the planner accepts the gate lets through.
+pub const GATE_JOINT_MARGIN_RAD: [f64; 6] = [4.5 * core::f64::consts::PI / 180.0; 6];
+
+/// The arm's joint limits with the velocities capped at the gate's [`GATE_JOINT_SPEED_RAD_S`]:
+/// the envelope both the gate and the planner work in.
+pub fn gated_limits(arm: &Puma560) -> JointLimits {
+    let mut l = *arm.limits();
+    l.velocity_rad_s = core::array::from_fn(|j| GATE_JOINT_SPEED_RAD_S[j].min(l.velocity_rad_s[j]));
+    l
+}
 
 impl ControllerConfig {
     /// The configuration for `arm` (its joint limits), the plan's tool and a control rate.
@@ -91,12 +98,11 @@ impl ControllerConfig {
                 "rate {rate_hz} Hz is outside 250–2000 Hz"
             )));
         }
-        let limits = arm.limits();
+        let limits = gated_limits(arm);
         let mut gate = GateConfig::default();
         gate.joints.min_rad = limits.lower_rad;
         gate.joints.max_rad = limits.upper_rad;
-        gate.joints.max_velocity_rad_s =
-            core::array::from_fn(|j| GATE_JOINT_SPEED_RAD_S[j].min(limits.velocity_rad_s[j]));
+        gate.joints.max_velocity_rad_s = limits.velocity_rad_s;
         gate.joints.max_acceleration_rad_s2 = limits.acceleration_rad_s2;
         gate.joints.margin_rad = GATE_JOINT_MARGIN_RAD;
         gate.burr_radius_m = tool.radius_m;
@@ -136,5 +142,39 @@ impl ControllerConfig {
     /// The control period, ns.
     pub fn period_ns(&self) -> u64 {
         (1e9 / self.rate_hz).round() as u64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::path::ReachOptions;
+    use crate::plan::ToolKind;
+
+    #[test]
+    fn the_gate_config_is_valid_across_the_rate_range_and_looser_than_the_planner() {
+        let arm = Puma560::corke();
+        let tool = Tool {
+            kind: ToolKind::BallBurr,
+            radius_m: 0.003,
+            length_m: 0.006,
+            flange_from_tool: nalgebra::Isometry3::translation(0.0, 0.0, 0.15),
+        };
+        for rate in [250.0, 500.0, 1000.0, 2000.0] {
+            let c = ControllerConfig::new(&arm, &tool, rate).unwrap();
+            assert!(c.gate.validate().is_ok(), "{rate} Hz");
+        }
+        assert!(ControllerConfig::new(&arm, &tool, 249.0).is_err());
+        let planner = ReachOptions::default();
+        for j in 0..6 {
+            assert!(
+                GATE_JOINT_MARGIN_RAD[j] < planner.limit_margin_rad,
+                "joint {}",
+                j + 1
+            );
+            let l = gated_limits(&arm);
+            assert!(l.velocity_rad_s[j] <= GATE_JOINT_SPEED_RAD_S[j]);
+            assert!(l.velocity_rad_s[j] <= arm.limits().velocity_rad_s[j]);
+        }
     }
 }

@@ -226,6 +226,9 @@ pub(super) fn outside_reason(arm: &Puma560, q: &Joints, opts: &ReachOptions) -> 
     }
 }
 
+/// A plane's spin may score this share of its best spin's score if it turns the wrist less.
+const SPIN_SCORE_SHARE: f64 = 0.6;
+
 /// Chooses one arm configuration for the plan and a tool spin for each plane (the plan's, or
 /// the best of a search) so that every plane's key points (its polygon at the finishing and
 /// the rapid heights, and its centre) are reachable, preferring poses far from singularities
@@ -267,6 +270,11 @@ pub fn choose(
         let mut spins = Vec::with_capacity(plan.planes.len());
         let mut worst = f64::INFINITY;
         let mut ok = true;
+        // Joint 6 at the previous plane's centre, unwrapped: the wrist's roll accumulates from
+        // plane to plane through the transits, and its range (±266°) holds only about a turn
+        // and a half, so each plane takes, among its good spins, the one that turns joint 6
+        // least from where the previous plane left it.
+        let mut j6_prev: Option<f64> = None;
         for (i, p) in plan.planes.iter().enumerate() {
             let candidates: Vec<f64> = match p.tool_spin_rad {
                 Some(s) => vec![s],
@@ -274,7 +282,7 @@ pub fn choose(
                     .map(|k| k as f64 * 2.0 * PI / n_spin as f64 - PI)
                     .collect(),
             };
-            let mut plane_best: Option<(f64, f64)> = None;
+            let mut feasible: Vec<(f64, f64, f64)> = Vec::new(); // (score, spin, j6 at centre)
             let mut plane_fail = ReachReason::Unreachable;
             for spin in candidates {
                 let rot = tool_rotation(p, spin);
@@ -290,14 +298,33 @@ pub fn choose(
                         }
                     }
                 }
-                if score > 0.0 && plane_best.is_none_or(|(b, _)| score > b) {
-                    plane_best = Some((score, spin));
+                if score > 0.0 {
+                    let centre = keys[i].last().copied().unwrap_or(p.point);
+                    let t = robot_from_ct * Isometry3::from_parts(centre.coords.into(), rot);
+                    let j6 = arm.ik(&t, c).map_or(0.0, |q| q[5]);
+                    feasible.push((score, spin, j6));
                 }
             }
-            match plane_best {
-                Some((s, spin)) => {
+            let top = feasible
+                .iter()
+                .map(|f| f.0)
+                .fold(f64::NEG_INFINITY, f64::max);
+            let unwrap_near = |a: f64, r: f64| a + ((r - a) / (2.0 * PI)).round() * 2.0 * PI;
+            let pick = feasible
+                .iter()
+                .filter(|f| f.0 >= SPIN_SCORE_SHARE * top)
+                .min_by(|a, b| {
+                    let turn = |f: &(f64, f64, f64)| {
+                        j6_prev.map_or(-f.0, |r| (unwrap_near(f.2, r) - r).abs())
+                    };
+                    turn(a).total_cmp(&turn(b))
+                })
+                .copied();
+            match pick {
+                Some((s, spin, j6)) => {
                     worst = worst.min(s);
                     spins.push(spin);
+                    j6_prev = Some(j6_prev.map_or(j6, |r| unwrap_near(j6, r)));
                 }
                 None => {
                     if furthest.is_none_or(|(f, _)| i > f) {
