@@ -106,6 +106,10 @@ pub struct BoneSlot {
     pub heartbeat_age_ns: u64,
     /// The loss of the publisher was reported and it has not come back since.
     pub lost: bool,
+    /// The publisher has been seen alive at least once. Until then a dead link is "not yet
+    /// connected", not "lost": the loop may read a registration from shared memory a moment
+    /// before the supervisor's first liveness check reports the publisher.
+    pub ever_alive: bool,
 }
 
 impl BoneSlot {
@@ -216,7 +220,8 @@ impl RegistrationIntake {
             let link = source.link(bone);
             let alive = link.alive && link.heartbeat_age_ns <= self.heartbeat_timeout_ns;
             slot.heartbeat_age_ns = link.heartbeat_age_ns;
-            if !slot.lost && !alive && slot.latest.is_some() {
+            slot.ever_alive |= alive;
+            if !slot.lost && !alive && slot.ever_alive && slot.latest.is_some() {
                 slot.lost = true;
                 let _ = events.push(IntakeEvent::PublisherLost(bone));
             } else if slot.lost && alive {
@@ -439,5 +444,29 @@ mod tests {
             intake.update(&mut src, 3).as_slice(),
             &[IntakeEvent::PublisherLost(Bone::Tibia)]
         );
+    }
+
+    #[test]
+    fn a_registration_read_before_the_first_liveness_check_is_not_a_lost_publisher() {
+        let mut src = FixedRegistrations::new();
+        let mut intake = RegistrationIntake::new(&[Bone::Tibia], 500_000_000);
+        // The message is in shared memory; the supervisor has not reported the link yet.
+        src.set_link(
+            Bone::Tibia,
+            LinkStatus {
+                alive: false,
+                heartbeat_age_ns: u64::MAX,
+            },
+        );
+        src.publish(Bone::Tibia, msg(Bone::Tibia, 1));
+        let ev = intake.update(&mut src, 0);
+        assert!(
+            matches!(ev.as_slice(), [IntakeEvent::Received { .. }]),
+            "{ev:?}"
+        );
+        assert!(!intake.all_usable());
+        src.set_link(Bone::Tibia, LinkStatus::FRESH);
+        assert!(intake.update(&mut src, 1).is_empty());
+        assert!(intake.all_usable());
     }
 }
