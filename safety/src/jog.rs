@@ -188,6 +188,35 @@ pub struct JogOutput {
     pub limited: bool,
     /// Smallest clearance to a wall considered, m.
     pub nearest_wall_m: Option<f64>,
+    /// The first wall that cut the approach speed this step, if any: the jog's own answer to
+    /// a wall, before the gate would have to scale or stop (the controller logs it).
+    pub wall_limited: Option<WallKind>,
+}
+
+/// What a jog wall belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WallKind {
+    /// A face of the workspace box.
+    Workspace,
+    /// A keep-out zone.
+    KeepOut,
+    /// The resection plane (in-plane mode).
+    Plane,
+    /// An edge of the plane's boundary polygon (in-plane mode).
+    Boundary,
+}
+
+impl WallKind {
+    /// A stable snake-case code for logs; `workspace_box` and `keep_out` as the gate's
+    /// reasons for the same walls.
+    pub const fn code(self) -> &'static str {
+        match self {
+            WallKind::Workspace => "workspace_box",
+            WallKind::KeepOut => "keep_out",
+            WallKind::Plane => "plane",
+            WallKind::Boundary => "plane_boundary",
+        }
+    }
 }
 
 /// The admittance controller. See the module documentation.
@@ -255,25 +284,25 @@ impl Jog {
         gate: &Gate,
         mode: &JogMode<'_>,
         p: &Vector3<f64>,
-        mut f: impl FnMut(Wall),
+        mut f: impl FnMut(WallKind, Wall),
     ) {
         let g = gate.config();
         let r = g.burr_radius_m;
         for w in g.workspace.inside_walls(p) {
-            f(w);
+            f(WallKind::Workspace, w);
         }
         for z in &g.keep_out {
-            f(z.wall(p, r));
+            f(WallKind::KeepOut, z.wall(p, r));
         }
         if let JogMode::InPlane(c) = mode {
-            f(c.plane_wall(p, r));
+            f(WallKind::Plane, c.plane_wall(p, r));
             let q = c.to_plane(p);
             if c.contains(&q) {
                 for i in 0..c.boundary_m.len() {
-                    f(c.edge_wall(i, &q, true, r));
+                    f(WallKind::Boundary, c.edge_wall(i, &q, true, r));
                 }
             } else {
-                f(c.nearest_edge_wall(p, r));
+                f(WallKind::Boundary, c.nearest_edge_wall(p, r));
             }
         }
     }
@@ -289,6 +318,7 @@ impl Jog {
             status: JogStatus::Halted(reason),
             limited: false,
             nearest_wall_m: None,
+            wall_limited: None,
         };
         if let Some(r) = gate.stop_reason() {
             return halted(r, Wrench::zero());
@@ -343,12 +373,13 @@ impl Jog {
         let v_max = k.max_speed_m_s.min(g.tcp_speed.jog_m_s);
         let p = pose.translation.vector;
         let mut nearest = f64::INFINITY;
+        let mut walled = None;
         // A stop brakes the whole motion at once: towards a wall the burr keeps coming for as
         // long as the speed along it takes to stop, so the approach is also held to what that
         // time allows (`c ≥ v_n · |v| / 2a`).
         let speed = v.norm().min(v_max);
         for _ in 0..2 {
-            self.for_each_wall(gate, &input.mode, &p, |wall| {
+            self.for_each_wall(gate, &input.mode, &p, |kind, wall| {
                 nearest = nearest.min(wall.clearance_m);
                 let mut allowed = self.approach_limit_m_s(wall.clearance_m, v_max);
                 if wall.clearance_m > 0.0 && speed > 0.0 {
@@ -358,6 +389,7 @@ impl Jog {
                 let approach = -wall.normal.dot(&v);
                 if approach > allowed + WALL_EPS {
                     v += wall.normal * (approach - allowed);
+                    walled.get_or_insert(kind);
                 }
             });
         }
@@ -398,6 +430,7 @@ impl Jog {
             status: JogStatus::Active,
             limited: limited || lim_v || lim_w,
             nearest_wall_m: nearest.is_finite().then_some(nearest),
+            wall_limited: walled,
         }
     }
 }

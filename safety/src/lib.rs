@@ -108,7 +108,7 @@ pub use error::SafetyError;
 pub use gate::Gate;
 pub use geometry::{Aabb, KeepOut, Wall};
 pub use input::{GateInput, JogMode, MotionContext, RegistrationStatus};
-pub use jog::{Jog, JogConfig, JogInput, JogOutput, JogStatus};
+pub use jog::{Jog, JogConfig, JogInput, JogOutput, JogStatus, WallKind};
 pub use reason::{Reason, ReasonSet, StopCategory};
 pub use types::{JOINTS, Joints, ToolKinematics, Twist, Wrench};
 pub use wrench::{ToolLoad, WrenchModel};

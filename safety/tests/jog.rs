@@ -180,8 +180,15 @@ fn in_plane_the_burr_slows_smoothly_and_settles_on_the_plane() {
     let mode = JogMode::InPlane(&c);
     let mut j = JogRig::at(GANTRY_HOME);
     let mut prev_v = 0.0;
+    let mut plane_limited = 0;
     for k in 0..2000 {
         let (o, d) = j.cycle(mode, push(-Vector3::z(), 20.0));
+        // The jog says which wall shaped its approach; here only the plane is near.
+        match o.wall_limited {
+            None => {}
+            Some(safety::WallKind::Plane) => plane_limited += 1,
+            Some(w) => panic!("cycle {k}: limited by {w:?}"),
+        }
         assert!(!d.outcome.is_stop(), "cycle {k}: {d:?}");
         let gap = plane_clearance(&c, &j);
         assert!(gap >= -1e-9, "never below the plane: {gap}");
@@ -197,6 +204,10 @@ fn in_plane_the_burr_slows_smoothly_and_settles_on_the_plane() {
     }
     let gap = plane_clearance(&c, &j);
     assert!(gap < 2e-4, "settled on the plane: {gap} m above");
+    assert!(
+        plane_limited > 10,
+        "the plane shaped the approach: {plane_limited} cycles"
+    );
 }
 
 #[test]

@@ -89,6 +89,8 @@ pub struct Controller {
     have_wrench: bool,
     enabling_held: bool,
     estop: bool,
+    /// The last wall that shaped a jog step's approach, and when (loop time, ns).
+    jog_wall: Option<(safety::WallKind, u64)>,
     cycle: u64,
     telemetry: TelemetryTx,
     operator: Option<OperatorPort>,
@@ -150,6 +152,7 @@ impl Controller {
             wrench_age: u32::MAX,
             have_wrench: false,
             enabling_held: false,
+            jog_wall: None,
             estop: false,
             cycle: 0,
             telemetry,
@@ -710,6 +713,19 @@ impl Controller {
                     enabling_held: self.enabling_held,
                 },
             );
+            // The jog slows itself before a wall, so the gate seldom has to: say so in the
+            // log once per episode (`jog_wall_limited`, the wall, the clearance in mm), an
+            // episode ending when another wall takes over or none acts for half a second.
+            if let Some(w) = out.wall_limited {
+                let new = self.jog_wall.is_none_or(|(last, t)| {
+                    last != w || now_ns.saturating_sub(t) > JOG_WALL_EPISODE_GAP_NS
+                });
+                if new {
+                    let mm = out.nearest_wall_m.map_or(f64::NAN, |c| c * 1e3);
+                    self.note(now_ns, "jog_wall_limited", w.code(), mm);
+                }
+                self.jog_wall = Some((w, now_ns));
+            }
             if let safety::JogMode::InPlane(_) = jog_mode {
                 reg_bone = self
                     .exec
@@ -820,6 +836,9 @@ impl Controller {
         }));
     }
 }
+
+/// A wall that has not shaped the jog for this long starts a new `jog_wall_limited` episode.
+const JOG_WALL_EPISODE_GAP_NS: u64 = 500_000_000;
 
 /// Share of a joint's acceleration limit a jog step may use (the gate's own check has the
 /// rest as margin).

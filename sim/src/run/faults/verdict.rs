@@ -231,6 +231,17 @@ impl Log {
             .filter(|v| v["kind"] == "cycle" && v["reason"] == code)
             .count()
     }
+
+    /// How many times the jog logged that the wall `code` (`workspace_box`, `plane`, …)
+    /// started shaping its approach (`jog_wall_limited` notes).
+    pub fn jog_wall_episodes(&self, code: &str) -> usize {
+        self.records
+            .iter()
+            .filter(|v| {
+                v["kind"] == "note" && v["what"] == "jog_wall_limited" && v["detail"] == code
+            })
+            .count()
+    }
 }
 
 /// What the log must show.
@@ -245,7 +256,8 @@ pub enum LogExpect {
     /// A registration hazard on the tibia (`"new_registration"`, …) and the intake's note
     /// (`what`, `detail`).
     Registration(&'static str, &'static str, &'static str),
-    /// Cycle records with any of these gate reasons.
+    /// Cycle records with any of these gate reasons, or the jog's `jog_wall_limited` note
+    /// for any of them (the jog slowed itself before the gate had to).
     Limit(&'static [&'static str]),
 }
 
@@ -306,12 +318,20 @@ impl LogExpect {
                     log.transition(Mode::ProtectiveStop, &serde_json::json!({ "gate_stop": r }))
                         .is_some()
                 });
-                let ok = stopped || codes.iter().any(|c| log.cycles_with_reason(c) > 0);
+                let walls: Vec<String> = codes
+                    .iter()
+                    .map(|c| format!("{c} ×{}", log.jog_wall_episodes(c)))
+                    .collect();
+                let ok = stopped
+                    || codes
+                        .iter()
+                        .any(|c| log.cycles_with_reason(c) > 0 || log.jog_wall_episodes(c) > 0);
                 (
                     ok,
                     format!(
-                        "gate reasons in the cycle log: {}; stop: {}",
+                        "gate reasons in the cycle log: {}; jog wall notes: {}; stop: {}",
                         counts.join(", "),
+                        walls.join(", "),
                         match (&log.stop_reason, stopped) {
                             (Some(r), true) => format!("{r} (transition logged)"),
                             (Some(r), false) => format!("{r} (transition MISSING)"),
@@ -531,6 +551,14 @@ fn short_reason(e: &LogExpect, log: &Log, long: &str) -> String {
             let mut parts = Vec::new();
             if !seen.is_empty() {
                 parts.push(format!("slowed: {}", seen.join(", ")));
+            }
+            let walls: Vec<&str> = codes
+                .iter()
+                .copied()
+                .filter(|c| log.jog_wall_episodes(c) > 0)
+                .collect();
+            if !walls.is_empty() {
+                parts.push(format!("jog slowed at: {}", walls.join(", ")));
             }
             if let Some(r) = &log.stop_reason {
                 parts.push(format!("stopped: {r}"));
