@@ -38,57 +38,89 @@ fn summary(bone: Bone, robot_from_ct: nalgebra::Isometry3<f64>) -> RegistrationS
     }
 }
 
-fn cycle(c: &mut Criterion) {
-    let plan = BonePlan::load(&data("plans/tibia.toml")).expect("plan");
-    let tool = plan.plan.tool;
-    let arm = Puma560::corke().with_tool(tool.flange_from_tool);
-    let cfg = ControllerConfig::new(&arm, &tool, 1000.0).expect("config");
-    let pose = plan.plan.default_robot_from_ct;
-    let planned = plan_bone(&plan, &Puma560::corke(), &pose, 1).expect("planned");
-    let q0 = planned.trajectory.start_joints();
-    let (tx, inbox) = bounded(2);
-    let (recycle, _recycled) = bounded(2);
-    tx.send(Box::new(planned)).expect("send");
-    let (ttx, trx) = telemetry::channel(1 << 10);
-    let mut ctl = Controller::new(cfg.clone(), arm, &[Bone::Tibia], inbox, recycle, ttx, None)
-        .expect("controller");
-    let (mut robot, mut ft) = rig(q0, arm, cfg.gate.tool);
-    let mut regs = FixedRegistrations::new();
-    regs.publish(
-        Bone::Tibia,
-        RegistrationMsg::new(&summary(Bone::Tibia, pose), 1, 1, 0),
-    );
-    let mut now = 1_000_000_000u64;
-    let period = 1_000_000u64;
-    // Boot, become Ready, start, and mill for 30 s so the arm is in the bone.
-    for _ in 0..31_000 {
+/// A controller on the emulated rig, 30 s into milling the tibia (the arm in the bone).
+struct Milling {
+    ctl: Controller,
+    robot: controller::emulated::EmulatedArm,
+    ft: controller::emulated::EmulatedForceSensor<Puma560>,
+    regs: FixedRegistrations,
+    telemetry: crossbeam_channel::Receiver<telemetry::Telemetry>,
+    now: u64,
+}
+
+const PERIOD_NS: u64 = 1_000_000;
+
+impl Milling {
+    fn new(plan: &BonePlan) -> Milling {
+        let tool = plan.plan.tool;
+        let arm = Puma560::corke().with_tool(tool.flange_from_tool);
+        let cfg = ControllerConfig::new(&arm, &tool, 1000.0).expect("config");
+        let pose = plan.plan.default_robot_from_ct;
+        let planned = plan_bone(plan, &Puma560::corke(), &pose, 1).expect("planned");
+        let q0 = planned.trajectory.start_joints();
+        let (tx, inbox) = bounded(2);
+        let (recycle, _recycled) = bounded(2);
+        tx.send(Box::new(planned)).expect("send");
+        let (ttx, trx) = telemetry::channel(1 << 10);
+        let ctl = Controller::new(cfg.clone(), arm, &[Bone::Tibia], inbox, recycle, ttx, None)
+            .expect("controller");
+        let (robot, ft) = rig(q0, arm, cfg.gate.tool);
+        let mut regs = FixedRegistrations::new();
+        regs.publish(
+            Bone::Tibia,
+            RegistrationMsg::new(&summary(Bone::Tibia, pose), 1, 1, 0),
+        );
+        let mut m = Milling {
+            ctl,
+            robot,
+            ft,
+            regs,
+            telemetry: trx,
+            now: 1_000_000_000,
+        };
+        // Boot, become Ready, start, and mill for 30 s so the arm is in the bone.
+        for _ in 0..31_000 {
+            if m.step() == Mode::Ready {
+                m.ctl.command(m.now, OperatorCommand::EnableHeld);
+                m.ctl.command(m.now, OperatorCommand::Start);
+            }
+        }
+        assert_eq!(m.ctl.mode(), Mode::Executing);
+        m
+    }
+
+    fn step(&mut self) -> Mode {
         let r = {
             let mut io = Io {
-                robot: &mut robot,
-                ft: &mut ft,
-                registrations: &mut regs,
+                robot: &mut self.robot,
+                ft: &mut self.ft,
+                registrations: &mut self.regs,
             };
-            ctl.step(now, 1e-3, 0, &mut io)
+            self.ctl.step(self.now, 1e-3, 0, &mut io)
         };
-        if r.mode == Mode::Ready {
-            ctl.command(now, OperatorCommand::EnableHeld);
-            ctl.command(now, OperatorCommand::Start);
-        }
-        now += period;
-        while trx.try_recv().is_ok() {}
+        self.now += PERIOD_NS;
+        while self.telemetry.try_recv().is_ok() {}
+        black_box(r).mode
     }
-    assert_eq!(ctl.mode(), Mode::Executing);
+}
+
+fn cycle(c: &mut Criterion) {
+    let plan = BonePlan::load(&data("plans/tibia.toml")).expect("plan");
+    let mut m = Milling::new(&plan);
+    // Only cycles while executing count: the tibia's 770 s of motion is fewer cycles than
+    // criterion runs, so when the job ends a fresh controller is set up (untimed).
     c.bench_function("controller step while cutting (emulated rig)", |b| {
-        b.iter(|| {
-            let mut io = Io {
-                robot: &mut robot,
-                ft: &mut ft,
-                registrations: &mut regs,
-            };
-            let r = ctl.step(now, 1e-3, 0, &mut io);
-            now += period;
-            while trx.try_recv().is_ok() {}
-            black_box(r)
+        b.iter_custom(|iters| {
+            let mut spent = std::time::Duration::ZERO;
+            for _ in 0..iters {
+                if m.ctl.mode() != Mode::Executing {
+                    m = Milling::new(&plan);
+                }
+                let t0 = std::time::Instant::now();
+                m.step();
+                spent += t0.elapsed();
+            }
+            spent
         })
     });
 }

@@ -99,14 +99,25 @@ pub enum Telemetry {
 /// The loop's end of the telemetry channel.
 #[derive(Debug, Clone)]
 pub struct TelemetryTx {
-    tx: Sender<Telemetry>,
+    /// `None`: nobody asked for a log, and records are discarded (not dropped).
+    tx: Option<Sender<Telemetry>>,
     dropped: u64,
 }
 
 impl TelemetryTx {
-    /// Hands a record over without waiting. A full channel counts a drop.
+    /// A sender for a run without a log: every record is discarded, none counts as dropped.
+    pub fn discard() -> TelemetryTx {
+        TelemetryTx {
+            tx: None,
+            dropped: 0,
+        }
+    }
+
+    /// Hands a record over without waiting. A full channel (or a logger that has gone) counts
+    /// a drop.
     pub fn send(&mut self, record: Telemetry) {
-        match self.tx.try_send(record) {
+        let Some(tx) = &self.tx else { return };
+        match tx.try_send(record) {
             Ok(()) => {}
             Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => self.dropped += 1,
         }
@@ -121,7 +132,13 @@ impl TelemetryTx {
 /// A telemetry channel: the loop's sender and the receiver for a logger.
 pub fn channel(capacity: usize) -> (TelemetryTx, Receiver<Telemetry>) {
     let (tx, rx) = bounded(capacity);
-    (TelemetryTx { tx, dropped: 0 }, rx)
+    (
+        TelemetryTx {
+            tx: Some(tx),
+            dropped: 0,
+        },
+        rx,
+    )
 }
 
 /// The end-of-run summary the logger writes last.

@@ -108,9 +108,14 @@ impl Isolation {
     }
 }
 
-/// The iceoryx2 configuration: the global default, or an isolated namespace.
+/// The iceoryx2 configuration: iceoryx2's built-in defaults, or those in an isolated namespace.
+///
+/// Built in, not read from a config file (`Config::global_config()` looks for one and warns on
+/// every start when there is none): the registration tool and the controller must agree on
+/// the same settings, and a file that one process found and the other did not would split
+/// them.
 pub fn config(isolation: Option<&Isolation>) -> Result<Config, Error> {
-    let mut config = Config::global_config().clone();
+    let mut config = Config::default();
     if let Some(iso) = isolation {
         std::fs::create_dir_all(&iso.root).map_err(|e| Error::io(&iso.root, e))?;
         let mut root = iso.root.to_string_lossy().into_owned();
@@ -408,6 +413,12 @@ impl LivenessMonitor {
 
     /// Looks the publishers' nodes up; a dead one is cleaned up (so the service no longer
     /// counts it) and reported [`Liveness::Dead`].
+    ///
+    /// Only a node iceoryx2 positively identifies as dead counts, and only then are stale
+    /// resources removed: a node it cannot find or judge (`None`, `Inaccessible`,
+    /// `Undefined`) is left alone, since cleaning up after a node that is in fact alive would
+    /// cut a working publisher off the service for good. A publisher that stops without dying
+    /// is caught by its heartbeat's age instead.
     pub fn check(&self) -> Result<Liveness, Error> {
         let mut ids = Vec::new();
         self.service.dynamic_config().list_publishers(|d| {
@@ -419,11 +430,10 @@ impl LivenessMonitor {
         }
         let mut dead = false;
         for id in ids {
-            match Node::<ipc::Service>::state_of(&self.config, id)
+            if let Some(NodeState::Dead(_)) = Node::<ipc::Service>::state_of(&self.config, id)
                 .map_err(|e| ipc_err("node state", e))?
             {
-                Some(NodeState::Dead(_)) | None => dead = true,
-                Some(_) => {}
+                dead = true;
             }
         }
         if dead {

@@ -53,6 +53,8 @@ pub struct SessionConfig {
     pub after_stop_s: Option<f64>,
     /// Try SCHED_FIFO and mlockall for the loop thread.
     pub realtime: bool,
+    /// Pin the loop thread to this CPU (with `realtime`).
+    pub realtime_cpu: Option<usize>,
     /// iceoryx2 isolation (tests); `None` uses the environment or the defaults.
     pub isolation: Option<Isolation>,
 }
@@ -252,22 +254,18 @@ where
         registration::ipc::config(isolation.as_ref()).map_err(|e| AppError::Ipc(e.to_string()))?;
 
     // Telemetry and its logger.
-    let (telemetry_tx, telemetry_rx) = telemetry::channel(telemetry::CHANNEL_CAPACITY);
     let summary_slot: Arc<std::sync::Mutex<Option<RunSummary>>> = Arc::default();
-    let logger = match &cfg.log {
+    let (telemetry_tx, logger) = match &cfg.log {
         Some(path) => {
+            let (tx, rx) = telemetry::channel(telemetry::CHANNEL_CAPACITY);
             let slot = summary_slot.clone();
-            Some(
-                telemetry::spawn_logger(path, telemetry_rx, move || {
-                    slot.lock().ok().and_then(|mut s| s.take())
-                })
-                .map_err(|e| AppError::Config(format!("{}: {e}", path.display())))?,
-            )
+            let logger = telemetry::spawn_logger(path, rx, move || {
+                slot.lock().ok().and_then(|mut s| s.take())
+            })
+            .map_err(|e| AppError::Config(format!("{}: {e}", path.display())))?;
+            (tx, Some(logger))
         }
-        None => {
-            drop(telemetry_rx);
-            None
-        }
+        None => (telemetry::TelemetryTx::discard(), None),
     };
 
     // Operator interfaces.
@@ -317,13 +315,15 @@ where
         after_stop_ns: cfg.after_stop_s.map(|s| (s * 1e9) as u64),
     };
     let realtime = cfg.realtime;
+    let realtime_cpu = cfg.realtime_cpu;
     let auto_start = cfg.auto_start;
     let service = cfg.registration_service.clone();
     let loop_thread = std::thread::Builder::new()
         .name("tka-loop".into())
         .spawn(
             move || -> Result<(LoopReport, Controller, Option<RtSetup>, u64, T), AppError> {
-                let rt = realtime.then(|| sched::setup(sched::DEFAULT_PRIORITY, true));
+                let rt =
+                    realtime.then(|| sched::setup(sched::DEFAULT_PRIORITY, true, realtime_cpu));
                 if let Some(r) = &rt {
                     eprintln!("tka-controller: {}", r.describe());
                 }

@@ -7,6 +7,6 @@ pub mod sched;
 pub mod schedule;
 pub mod stats;
 
-pub use clock::{StepClock, WallClock};
+pub use clock::{DEFAULT_SPIN_NS, StepClock, WallClock};
 pub use schedule::{Schedule, Tick};
 pub use stats::{CycleStats, Histogram, Percentiles};

@@ -21,6 +21,10 @@ pub struct RtSetup {
     pub mlock_errno: i32,
     /// Error number of the failed `pthread_setschedparam`, or 0.
     pub sched_errno: i32,
+    /// The CPU the loop thread was pinned to, when one was asked for and the pinning worked.
+    pub cpu: Option<usize>,
+    /// `errno` of the failed `sched_setaffinity`, or 0.
+    pub affinity_errno: i32,
 }
 
 impl RtSetup {
@@ -42,7 +46,12 @@ impl RtSetup {
                 self.sched_errno
             )
         };
-        format!("{mem}; {fifo}")
+        let cpu = match (self.cpu, self.affinity_errno) {
+            (Some(c), _) => format!("; pinned to CPU {c}"),
+            (None, 0) => String::new(),
+            (None, e) => format!("; CPU pinning refused (errno {e})"),
+        };
+        format!("{mem}; {fifo}{cpu}")
     }
 }
 
@@ -64,8 +73,27 @@ pub fn set_fifo(priority: i32) -> Result<(), i32> {
     if rc == 0 { Ok(()) } else { Err(rc) }
 }
 
-/// Tries both, for the calling thread (call it from the loop thread before its first cycle).
-pub fn setup(priority: i32, lock: bool) -> RtSetup {
+/// Pins the calling thread to one CPU (`sched_setaffinity`). With `isolcpus=` or a cpuset
+/// keeping other work off that CPU, this is what bounds the loop's wake-up latency on a
+/// multi-core machine; without, it at least keeps the loop's cache warm.
+pub fn pin_to_cpu(cpu: usize) -> Result<(), i32> {
+    if cpu >= libc::CPU_SETSIZE as usize {
+        return Err(libc::EINVAL);
+    }
+    // SAFETY: an all-zero cpu_set_t is a valid empty set; CPU_SET writes inside it (the index
+    // is checked above); sched_setaffinity(0, ..) acts on the calling thread and reads `set`
+    // only for the duration of the call.
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = core::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc == 0 { Ok(()) } else { Err(last_errno()) }
+}
+
+/// Tries all three, for the calling thread (call it from the loop thread before its first
+/// cycle): lock memory when `lock`, `SCHED_FIFO` at `priority`, and pin to `cpu` when given.
+pub fn setup(priority: i32, lock: bool, cpu: Option<usize>) -> RtSetup {
     let (memory_locked, mlock_errno) = if lock {
         match lock_memory() {
             Ok(()) => (true, 0),
@@ -78,12 +106,19 @@ pub fn setup(priority: i32, lock: bool) -> RtSetup {
         Ok(()) => (true, 0),
         Err(e) => (false, e),
     };
+    let (cpu, affinity_errno) = match cpu.map(|c| (c, pin_to_cpu(c))) {
+        Some((c, Ok(()))) => (Some(c), 0),
+        Some((_, Err(e))) => (None, e),
+        None => (None, 0),
+    };
     RtSetup {
         memory_locked,
         fifo,
         priority,
         mlock_errno,
         sched_errno,
+        cpu,
+        affinity_errno,
     }
 }
 

@@ -291,7 +291,9 @@ pub fn run_campaign(
             out: out.join(format!("seed{seed}")),
             outputs: false,
             progress: false,
-            log_every: 0,
+            // Transitions, notes and refusals in full, a cycle every 10 s: enough to tell
+            // why a run missed, small enough for 50 runs.
+            log_every: 10_000,
             ..base.clone()
         };
         let r = run_surgery(&opts)?;

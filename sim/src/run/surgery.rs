@@ -494,6 +494,7 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
         until_done: true,
         after_stop_s: Some(1.0),
         realtime: false,
+        realtime_cpu: None,
         isolation: Some(isolation.clone()),
     };
     let stage_theatre = theatre.clone();

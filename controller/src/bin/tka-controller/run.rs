@@ -87,6 +87,12 @@ pub struct RunArgs {
     /// Do not try SCHED_FIFO and mlockall.
     #[arg(long)]
     no_realtime: bool,
+    /// Pin the loop thread to this CPU (best with the CPU kept free by `isolcpus=`).
+    #[arg(long, value_name = "N")]
+    cpu: Option<usize>,
+    /// Wall clock: how long before each deadline the loop stops sleeping and spins, µs.
+    #[arg(long, value_name = "US", default_value_t = controller::rt::DEFAULT_SPIN_NS / 1000)]
+    spin_us: u64,
     /// The serial links' settings: the F/T sensor's calibration (`[ft]`) and the servo link
     /// (`[robot]`), TOML.
     #[arg(long, value_name = "FILE", default_value = "data/hardware/serial.toml")]
@@ -107,11 +113,16 @@ fn session_config(a: &RunArgs) -> SessionConfig {
         until_done: a.until_done,
         after_stop_s: a.exit_after_stop,
         realtime: !a.no_realtime,
+        realtime_cpu: a.cpu,
         isolation: None,
     }
 }
 
-fn run_emulated(cfg: &SessionConfig, clock: ClockKind) -> Result<SessionReport, AppError> {
+fn run_emulated(
+    cfg: &SessionConfig,
+    clock: ClockKind,
+    spin_us: u64,
+) -> Result<SessionReport, AppError> {
     let make = |ctx: &controller::app::session::RigContext| {
         let (robot, ft) = emulated::rig(ctx.q0_rad, ctx.arm, ctx.config.gate.tool);
         Ok(Rigging {
@@ -121,7 +132,7 @@ fn run_emulated(cfg: &SessionConfig, clock: ClockKind) -> Result<SessionReport, 
         })
     };
     match clock {
-        ClockKind::Wall => run_session(cfg, WallClock::default(), make),
+        ClockKind::Wall => run_session(cfg, WallClock::new(spin_us * 1000), make),
         ClockKind::Sim => run_session(cfg, StepClock::new(0), make),
     }
 }
@@ -174,13 +185,13 @@ fn run_serial(
             hooks: NoHooks,
         })
     };
-    run_session(cfg, WallClock::default(), make)
+    run_session(cfg, WallClock::new(a.spin_us * 1000), make)
 }
 
 pub fn run(a: &RunArgs) -> ExitCode {
     let cfg = session_config(a);
     let result = match a.backend {
-        Backend::Sim => run_emulated(&cfg, a.clock),
+        Backend::Sim => run_emulated(&cfg, a.clock, a.spin_us),
         Backend::Serial => run_serial(&cfg, a, a.clock),
     };
     let report = match result {

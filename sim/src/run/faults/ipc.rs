@@ -9,7 +9,7 @@
 //!
 //! The loop runs on simulated time, faster than real time, until the kill; from then on it is
 //! paced to the wall clock, because the supervisor judges the publisher on the wall clock
-//! (iceoryx2's dead-node check every 50 ms, and a heartbeat older than 0.5 s): detection and
+//! (iceoryx2's dead-node check every 50 ms, and a heartbeat older than 1 s): detection and
 //! stop times are then real times. The controller must pause (the job halts, the gate brakes the
 //! arm to rest on its path) with `registration_publisher_lost` in its log. Once the arm has
 //! waited half a second, the operator presses Resume: the gate's own check of the publisher
@@ -160,6 +160,7 @@ fn run_killed(
         until_done: true,
         after_stop_s: Some(30.0),
         realtime: false,
+        realtime_cpu: None,
         isolation: Some(isolation.clone()),
     };
     let theatre = c.theatre.clone();

@@ -267,6 +267,7 @@ pub(super) fn bad_plane(c: &Campaign) -> Result<FaultResult, Error> {
         until_done: true,
         after_stop_s: Some(0.1),
         realtime: false,
+        realtime_cpu: None,
         isolation: None,
     };
     let built = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
