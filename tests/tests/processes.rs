@@ -116,6 +116,13 @@ fn transitions(ev: &[Value]) -> Vec<(String, String, String)> {
         .collect()
 }
 
+/// The (from, to) modes of each transition.
+fn steps(t: &[(String, String, String)]) -> Vec<(&str, &str)> {
+    t.iter()
+        .map(|(f, to, _)| (f.as_str(), to.as_str()))
+        .collect()
+}
+
 fn notes(ev: &[Value]) -> Vec<String> {
     ev.iter()
         .filter(|v| v["kind"] == "note")
@@ -167,12 +174,8 @@ fn a_published_registration_lets_the_controller_process_cut_the_tibia() {
 
     let ev = events(&s.file("log.jsonl"));
     let t = transitions(&ev);
-    let steps: Vec<(&str, &str)> = t
-        .iter()
-        .map(|(f, to, _)| (f.as_str(), to.as_str()))
-        .collect();
     assert_eq!(
-        steps,
+        steps(&t),
         [
             ("boot", "idle"),
             ("idle", "ready"),
@@ -248,12 +251,8 @@ fn an_operator_process_commands_a_running_controller_over_iceoryx2() {
 
     let ev = events(&s.file("log.jsonl"));
     let t = transitions(&ev);
-    let steps: Vec<(&str, &str)> = t
-        .iter()
-        .map(|(f, to, _)| (f.as_str(), to.as_str()))
-        .collect();
     assert_eq!(
-        steps,
+        steps(&t),
         [
             ("boot", "idle"),
             ("idle", "protective_stop"),

@@ -32,11 +32,16 @@ mod verdict;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use controller::app::{PlannedBone, plan_bone};
+use controller::app::{Controller, PlannedBone, plan_bone};
 use controller::kinematics::Puma560;
+use controller::registration_intake::FixedRegistrations;
+use controller::telemetry;
+use crossbeam_channel::bounded;
 use nalgebra::Isometry3;
+use registration::wire::Bone;
 use serde::Serialize;
 
+use super::job::GivenRegistration;
 use super::rig::{HardwareParams, Theatre};
 use crate::error::Error;
 
@@ -285,6 +290,56 @@ impl Campaign {
     pub(crate) fn period_s(&self) -> f64 {
         1.0 / self.theatre.config.rate_hz
     }
+
+    /// A tibia controller on the campaign's configuration, for the scenarios that drive
+    /// `run_loop` themselves: `planned` (if any) waits in its inbox, the exact registration
+    /// at `pose` is published, and its telemetry comes out of [`Wired::telemetry`].
+    pub(crate) fn wire_controller(
+        &self,
+        pose: &Isometry3<f64>,
+        planned: Option<PlannedBone>,
+    ) -> Result<Wired, Error> {
+        let (planned_tx, inbox) = bounded(8);
+        let (recycle, recycled) = bounded(8);
+        if let Some(p) = planned {
+            planned_tx
+                .send(Box::new(p))
+                .map_err(|_| Error::Setup("planned channel closed".into()))?;
+        }
+        let (ttx, telemetry) = telemetry::channel(telemetry::CHANNEL_CAPACITY);
+        let ctl = Controller::new(
+            self.theatre.config.clone(),
+            self.theatre.arm,
+            &[Bone::Tibia],
+            inbox,
+            recycle,
+            ttx,
+            None,
+        )
+        .map_err(|e| Error::Setup(e.to_string()))?;
+        let mut registrations = FixedRegistrations::new();
+        registrations.publish(
+            Bone::Tibia,
+            GivenRegistration::exact(Bone::Tibia, *pose).message(1),
+        );
+        Ok(Wired {
+            ctl,
+            registrations,
+            telemetry,
+            _planned_tx: planned_tx,
+            _recycled: recycled,
+        })
+    }
+}
+
+/// A controller wired up by [`Campaign::wire_controller`]; the channels' far ends live as long
+/// as it does, so the controller never sees them closed.
+pub(crate) struct Wired {
+    pub ctl: Controller,
+    pub registrations: FixedRegistrations,
+    pub telemetry: crossbeam_channel::Receiver<telemetry::Telemetry>,
+    _planned_tx: crossbeam_channel::Sender<Box<PlannedBone>>,
+    _recycled: crossbeam_channel::Receiver<Box<PlannedBone>>,
 }
 
 /// The results as two Markdown tables (so that `docs/faults.md` shows exactly what the command

@@ -162,14 +162,8 @@ fn fastest_limit(c: &Campaign, q0: &safety::Joints) -> Option<(Vector3<f64>, usi
 
 /// Free jog turning the tool towards a joint limit, the hand pushing on.
 pub(super) fn joint_limit(c: &Campaign) -> Result<FaultResult, Error> {
-    let tb = &c.theatre.bones[0];
-    let planned = controller::app::plan_bone(
-        &tb.plan,
-        &controller::kinematics::Puma560::corke(),
-        &c.true_pose,
-        1,
-    )
-    .map_err(|f| Error::Setup(f.message))?;
+    // The tibia's trajectory for the exact registration: where the jog starts.
+    let planned = &c.nominal;
     let q0 = planned.trajectory.start_joints();
     let (axis, joint, to_go) = fastest_limit(c, &q0)
         .ok_or_else(|| Error::Setup("no rotation of the tool moves a joint".into()))?;
@@ -218,14 +212,8 @@ pub(super) fn joint_limit(c: &Campaign) -> Result<FaultResult, Error> {
 
 /// Translation jog pushing up into a workspace box 30 mm above the burr.
 pub(super) fn workspace_boundary(c: &Campaign) -> Result<FaultResult, Error> {
-    let tb = &c.theatre.bones[0];
-    let planned = controller::app::plan_bone(
-        &tb.plan,
-        &controller::kinematics::Puma560::corke(),
-        &c.true_pose,
-        1,
-    )
-    .map_err(|f| Error::Setup(f.message))?;
+    // The tibia's trajectory for the exact registration: where the jog starts.
+    let planned = &c.nominal;
     let p0 = c
         .theatre
         .arm

@@ -14,14 +14,12 @@ use std::cell::Cell;
 use std::path::Path;
 
 use controller::app::session::{Rigging, SessionConfig, run_session};
-use controller::app::{AppError, Controller, Io, LoopLimits, NoHooks, plan_bone, run_loop};
+use controller::app::{AppError, Io, LoopLimits, NoHooks, plan_bone, run_loop};
 use controller::hw::ForceSensor;
 use controller::kinematics::Puma560;
 use controller::modes::{Mode, OperatorCommand};
 use controller::registration_intake::FixedRegistrations;
 use controller::rt::StepClock;
-use controller::telemetry;
-use crossbeam_channel::bounded;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use registration::wire::Bone;
 
@@ -29,7 +27,6 @@ use super::probe::{BonePlanes, Probe, Script};
 use super::verdict::{Check, FaultResult, Log, Reaction, cut_figures};
 use super::{Campaign, Fault};
 use crate::error::Error;
-use crate::run::job::GivenRegistration;
 
 /// Where the unreachable registration puts the tibia: moved (−153, 63, 217) mm in the robot
 /// frame and turned 0.43 rad about an axis in its CT frame. Found by sampling placements; the
@@ -111,24 +108,12 @@ pub(super) fn unreachable_plan(c: &Campaign) -> Result<FaultResult, Error> {
     });
 
     // The controller with that registration and, as the planner sends none, no trajectory.
-    let (_planned_tx, inbox) = bounded(8);
-    let (recycle, _recycled) = bounded(8);
-    let (ttx, trx) = telemetry::channel(telemetry::CHANNEL_CAPACITY);
-    let mut ctl = Controller::new(
-        c.theatre.config.clone(),
-        c.theatre.arm,
-        &[Bone::Tibia],
-        inbox,
-        recycle,
-        ttx,
-        None,
-    )
-    .map_err(|e| Error::Setup(e.to_string()))?;
-    let mut regs = FixedRegistrations::new();
-    regs.publish(
-        Bone::Tibia,
-        GivenRegistration::exact(Bone::Tibia, pose).message(1),
-    );
+    let super::Wired {
+        mut ctl,
+        registrations: mut regs,
+        telemetry: trx,
+        ..
+    } = c.wire_controller(&pose, None)?;
     let q0 = c.nominal.trajectory.start_joints();
     let mut stage = c.theatre.instantiate(&[c.true_pose], q0, c.opts.seed);
     stage

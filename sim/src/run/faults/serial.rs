@@ -22,7 +22,6 @@ use controller::registration_intake::FixedRegistrations;
 use controller::rt::WallClock;
 use controller::serial::{SerialError, ServoConfig, ServoLink};
 use controller::telemetry::{self, Telemetry};
-use crossbeam_channel::bounded;
 use registration::wire::Bone;
 
 use super::probe::{BonePlanes, REST_RAD_S, beyond_plane_m};
@@ -32,7 +31,6 @@ use crate::cutting::{Cutter, World};
 use crate::error::Error;
 use crate::ft::{FtParams, SimForceSensor};
 use crate::peers::{ServoPeer, ServoPeerConfig, puma560_servo};
-use crate::run::job::GivenRegistration;
 
 /// State frames corrupted in a row.
 const BURST: u32 = 5;
@@ -221,27 +219,12 @@ pub(super) fn crc_burst(c: &Campaign) -> Result<FaultResult, Error> {
     ft.tare()
         .map_err(|e| Error::Setup(format!("sensor tare: {e}")))?;
 
-    let (planned_tx, inbox) = bounded(8);
-    let (recycle, _recycled) = bounded(8);
-    planned_tx
-        .send(Box::new(planned))
-        .map_err(|_| Error::Setup("planned channel closed".into()))?;
-    let (ttx, trx) = telemetry::channel(telemetry::CHANNEL_CAPACITY);
-    let mut ctl = Controller::new(
-        c.theatre.config.clone(),
-        c.theatre.arm,
-        &[Bone::Tibia],
-        inbox,
-        recycle,
-        ttx,
-        None,
-    )
-    .map_err(|e| Error::Setup(e.to_string()))?;
-    let mut regs = FixedRegistrations::new();
-    regs.publish(
-        Bone::Tibia,
-        GivenRegistration::exact(Bone::Tibia, c.true_pose).message(1),
-    );
+    let super::Wired {
+        mut ctl,
+        registrations: mut regs,
+        telemetry: trx,
+        ..
+    } = c.wire_controller(&c.true_pose, Some(planned))?;
     let planes = BonePlanes::new(Bone::Tibia, &tb.plan.plan, &c.true_pose)?;
     let mut hooks = Hooks {
         peer: &peer,
