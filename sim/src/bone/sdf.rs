@@ -8,7 +8,7 @@
 //! Shape-independent constants are precomputed in the constructors so that evaluation is a
 //! handful of multiply-adds and one square root, with no allocation.
 
-use nalgebra::{Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix3, SVector, Vector2, Vector3};
 
 /// Quadratic polynomial smooth minimum with blend radius `k` (units of the operands).
 ///
@@ -102,11 +102,13 @@ impl Capsule {
     }
 }
 
-/// Round cone: the convex hull of a sphere of radius `r1` at `a` and one of radius `r2` at `b`.
+/// The convex hull of two balls in `D` dimensions: a ball of radius `r1` at `a` and one of
+/// radius `r2` at `b` (a round cone in 3D, an "uneven capsule" in the plane), with its exact
+/// signed distance.
 #[derive(Debug, Clone, Copy)]
-pub struct RoundCone {
-    a: Vector3<f64>,
-    ba: Vector3<f64>,
+pub struct RoundHull<const D: usize> {
+    a: SVector<f64, D>,
+    ba: SVector<f64, D>,
     l2: f64,
     rr: f64,
     a2: f64,
@@ -115,9 +117,15 @@ pub struct RoundCone {
     r2: f64,
 }
 
-impl RoundCone {
-    /// The hull of sphere (`a`, `r1`) and sphere (`b`, `r2`); neither may contain the other.
-    pub fn new(a: Vector3<f64>, b: Vector3<f64>, r1: f64, r2: f64) -> Self {
+/// Round cone: the convex hull of a sphere of radius `r1` at `a` and one of radius `r2` at `b`.
+pub type RoundCone = RoundHull<3>;
+
+/// Planar profile: the hull of two discs (an "uneven capsule"), exact 2D distance.
+pub type Profile2 = RoundHull<2>;
+
+impl<const D: usize> RoundHull<D> {
+    /// The hull of ball (`a`, `r1`) and ball (`b`, `r2`); neither may contain the other.
+    pub fn new(a: SVector<f64, D>, b: SVector<f64, D>, r1: f64, r2: f64) -> Self {
         let ba = b - a;
         let l2 = ba.norm_squared();
         let rr = r1 - r2;
@@ -135,58 +143,7 @@ impl RoundCone {
 
     /// Signed distance from `p` (exact; single square root).
     #[inline]
-    pub fn dist(&self, p: &Vector3<f64>) -> f64 {
-        let pa = p - self.a;
-        let y = pa.dot(&self.ba);
-        let z = y - self.l2;
-        let x2 = (pa * self.l2 - self.ba * y).norm_squared();
-        let y2 = y * y * self.l2;
-        let z2 = z * z * self.l2;
-        let k = self.rr.signum() * self.rr * self.rr * x2;
-        if z.signum() * self.a2 * z2 > k {
-            return (x2 + z2).sqrt() * self.il2 - self.r2;
-        }
-        if y.signum() * self.a2 * y2 < k {
-            return (x2 + y2).sqrt() * self.il2 - self.r1;
-        }
-        ((x2 * self.a2 * self.il2).sqrt() + y * self.rr) * self.il2 - self.r1
-    }
-}
-
-/// Planar profile: the hull of two discs (an "uneven capsule"), exact 2D distance.
-#[derive(Debug, Clone, Copy)]
-pub struct Profile2 {
-    a: Vector2<f64>,
-    ba: Vector2<f64>,
-    l2: f64,
-    rr: f64,
-    a2: f64,
-    il2: f64,
-    r1: f64,
-    r2: f64,
-}
-
-impl Profile2 {
-    /// The hull of disc (`a`, `r1`) and disc (`b`, `r2`); neither may contain the other.
-    pub fn new(a: Vector2<f64>, b: Vector2<f64>, r1: f64, r2: f64) -> Self {
-        let ba = b - a;
-        let l2 = ba.norm_squared();
-        let rr = r1 - r2;
-        Self {
-            a,
-            ba,
-            l2,
-            rr,
-            a2: l2 - rr * rr,
-            il2: 1.0 / l2,
-            r1,
-            r2,
-        }
-    }
-
-    /// Signed distance from the planar point `p` (the 2D round cone).
-    #[inline]
-    pub fn dist(&self, p: &Vector2<f64>) -> f64 {
+    pub fn dist(&self, p: &SVector<f64, D>) -> f64 {
         let pa = p - self.a;
         let y = pa.dot(&self.ba);
         let z = y - self.l2;
