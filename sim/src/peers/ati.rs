@@ -8,8 +8,7 @@
 //! and set the status byte.
 
 use std::io;
-use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
-use std::thread::JoinHandle;
+use std::sync::Arc;
 use std::time::Duration;
 
 use controller::hw::Wrench;
@@ -17,7 +16,7 @@ use controller::serial::ati::{self, Record};
 use controller::serial::serialport::TTYPort;
 
 use super::model::WrenchSource;
-use super::{Pacer, host_gone, pty_pair, read_available, write_frame};
+use super::{DeviceThread, Pacer, Unplug, host_gone, lock, pty_pair, read_available, write_frame};
 
 /// The status bit the simulated controller sets when a gauge saturates.
 pub const STATUS_SATURATED: u8 = 0x01;
@@ -80,22 +79,18 @@ struct Control {
     unplug: bool,
 }
 
-#[derive(Debug)]
-struct Shared {
-    ctl: Mutex<Control>,
-    status: Mutex<AtiPeerStatus>,
+impl Unplug for Control {
+    fn unplug(&mut self) {
+        self.unplug = true;
+    }
 }
 
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(PoisonError::into_inner)
-}
+type Shared = super::Shared<Control, AtiPeerStatus>;
 
 /// A running simulated F/T controller. Dropping it pulls the cable and joins the thread.
 #[derive(Debug)]
 pub struct AtiPeer {
-    shared: Arc<Shared>,
-    thread: Option<JoinHandle<()>>,
-    path: String,
+    dev: DeviceThread<Control, AtiPeerStatus>,
 }
 
 impl AtiPeer {
@@ -106,12 +101,9 @@ impl AtiPeer {
         source: W,
     ) -> io::Result<(Self, TTYPort)> {
         let (master, slave, path) = pty_pair()?;
-        let shared = Arc::new(Shared {
-            ctl: Mutex::new(Control::default()),
-            status: Mutex::new(AtiPeerStatus {
-                running: true,
-                ..AtiPeerStatus::default()
-            }),
+        let shared = Shared::new(AtiPeerStatus {
+            running: true,
+            ..AtiPeerStatus::default()
         });
         let device = Device {
             cfg,
@@ -125,65 +117,43 @@ impl AtiPeer {
                 ..AtiPeerStatus::default()
             },
         };
-        let thread = std::thread::Builder::new()
-            .name("sim-ati-peer".into())
-            .spawn(move || device.run())?;
-        Ok((
-            Self {
-                shared,
-                thread: Some(thread),
-                path,
-            },
-            slave,
-        ))
+        let dev = DeviceThread::spawn("sim-ati-peer", path, shared, move || device.run())?;
+        Ok((Self { dev }, slave))
     }
 
     /// The host end's device path (`/dev/pts/N`).
     pub fn path(&self) -> &str {
-        &self.path
+        self.dev.path()
     }
 
     /// A snapshot of the device.
     pub fn status(&self) -> AtiPeerStatus {
-        *lock(&self.shared.status)
+        self.dev.status()
     }
 
     /// Stops (or resumes) streaming output while still "streaming" (a hung controller).
     pub fn stall(&self, on: bool) {
-        lock(&self.shared.ctl).stall = on;
+        self.dev.ctl().stall = on;
     }
 
     /// Sets the status byte of the records from now on (0: healthy).
     pub fn set_status(&self, status: u8) {
-        lock(&self.shared.ctl).status = status;
+        self.dev.ctl().status = status;
     }
 
     /// Inserts `n` stray bytes into the stream once (a glitch that shifts the alignment).
     pub fn misalign(&self, n: usize) {
-        lock(&self.shared.ctl).misalign += n;
+        self.dev.ctl().misalign += n;
     }
 
     /// Loses the first `n` bytes of the next record (a byte dropped on the line).
     pub fn drop_bytes(&self, n: usize) {
-        lock(&self.shared.ctl).drop += n;
+        self.dev.ctl().drop += n;
     }
 
     /// Pulls the cable: closes the device's end and waits for the thread.
     pub fn unplug(mut self) {
-        self.stop();
-    }
-
-    fn stop(&mut self) {
-        lock(&self.shared.ctl).unplug = true;
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for AtiPeer {
-    fn drop(&mut self) {
-        self.stop();
+        self.dev.stop();
     }
 }
 

@@ -12,6 +12,8 @@ pub mod model;
 pub mod servo;
 
 use std::io::{self, Read};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use controller::serial::serialport::{SerialPort, TTYPort};
@@ -33,6 +35,94 @@ pub fn pty_pair() -> io::Result<(TTYPort, TTYPort, String)> {
         .set_timeout(Duration::ZERO)
         .map_err(io::Error::from)?;
     Ok((master, slave, path))
+}
+
+/// What a device's thread and its handle share: the fault controls the test sets (`C`) and
+/// the status the device publishes (`S`).
+#[derive(Debug)]
+pub(crate) struct Shared<C, S> {
+    pub ctl: Mutex<C>,
+    pub status: Mutex<S>,
+}
+
+impl<C: Default, S> Shared<C, S> {
+    pub fn new(status: S) -> Arc<Self> {
+        Arc::new(Shared {
+            ctl: Mutex::new(C::default()),
+            status: Mutex::new(status),
+        })
+    }
+}
+
+/// Locks a mutex shared with a device thread; a thread that panicked holding it leaves the
+/// data as it was, which is still the best account of the device.
+pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// Fault controls that include pulling the cable.
+pub(crate) trait Unplug {
+    /// Asks the device thread to close its end and end.
+    fn unplug(&mut self);
+}
+
+/// A running device thread on its pseudo-terminal. Dropping it pulls the cable and joins the
+/// thread.
+#[derive(Debug)]
+pub(crate) struct DeviceThread<C: Unplug, S> {
+    shared: Arc<Shared<C, S>>,
+    thread: Option<JoinHandle<()>>,
+    path: String,
+}
+
+impl<C: Unplug, S: Copy> DeviceThread<C, S> {
+    /// Runs `device` on a thread called `name`; `path` is the host end's device path.
+    pub fn spawn(
+        name: &str,
+        path: String,
+        shared: Arc<Shared<C, S>>,
+        device: impl FnOnce() + Send + 'static,
+    ) -> io::Result<Self> {
+        let thread = std::thread::Builder::new()
+            .name(name.into())
+            .spawn(device)?;
+        Ok(DeviceThread {
+            shared,
+            thread: Some(thread),
+            path,
+        })
+    }
+
+    /// The host end's device path (`/dev/pts/N`).
+    pub fn path(&self) -> &str {
+        &self.path
+    }
+
+    /// A snapshot of the device's status.
+    pub fn status(&self) -> S {
+        *lock(&self.shared.status)
+    }
+
+    /// The fault controls, locked.
+    pub fn ctl(&self) -> MutexGuard<'_, C> {
+        lock(&self.shared.ctl)
+    }
+}
+
+impl<C: Unplug, S> DeviceThread<C, S> {
+    /// Pulls the cable and waits for the thread.
+    pub fn stop(&mut self) {
+        lock(&self.shared.ctl).unplug();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl<C: Unplug, S> Drop for DeviceThread<C, S> {
+    fn drop(&mut self) {
+        self.stop();
+    }
 }
 
 /// Reads what is waiting on `port` without waiting; `Err` when the host end is gone.

@@ -8,8 +8,7 @@
 //! `docs/serial.md` specifies for the firmware.
 
 use std::io;
-use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
-use std::thread::JoinHandle;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use controller::hw::{DriveState, Joints};
@@ -20,7 +19,7 @@ use controller::serial::servo_wire::{
 };
 
 use super::model::JointModel;
-use super::{Pacer, host_gone, pty_pair, read_available, write_frame};
+use super::{DeviceThread, Pacer, Unplug, host_gone, lock, pty_pair, read_available, write_frame};
 
 /// Settings of the simulated servo controller (its "firmware parameters").
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,22 +78,18 @@ struct Control {
     unplug: bool,
 }
 
-#[derive(Debug)]
-struct Shared {
-    ctl: Mutex<Control>,
-    status: Mutex<ServoPeerStatus>,
+impl Unplug for Control {
+    fn unplug(&mut self) {
+        self.unplug = true;
+    }
 }
 
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(PoisonError::into_inner)
-}
+type Shared = super::Shared<Control, ServoPeerStatus>;
 
 /// A running simulated servo controller. Dropping it pulls the cable and joins the thread.
 #[derive(Debug)]
 pub struct ServoPeer {
-    shared: Arc<Shared>,
-    thread: Option<JoinHandle<()>>,
-    path: String,
+    dev: DeviceThread<Control, ServoPeerStatus>,
 }
 
 impl ServoPeer {
@@ -106,89 +101,64 @@ impl ServoPeer {
         model: M,
     ) -> io::Result<(Self, TTYPort)> {
         let (master, slave, path) = pty_pair()?;
-        let shared = Arc::new(Shared {
-            ctl: Mutex::new(Control::default()),
-            status: Mutex::new(ServoPeerStatus {
-                q_rad: model.q_rad(),
-                drive: DriveState::PowerOff,
-                fault: FaultCode::None,
-                setpoints: 0,
-                last_setpoint: None,
-                rx_errors: 0,
-                lost: 0,
-                states_sent: 0,
-                watchdog_trips: 0,
-                refused: 0,
-                running: true,
-            }),
+        let shared = Shared::new(ServoPeerStatus {
+            q_rad: model.q_rad(),
+            drive: DriveState::PowerOff,
+            fault: FaultCode::None,
+            setpoints: 0,
+            last_setpoint: None,
+            rx_errors: 0,
+            lost: 0,
+            states_sent: 0,
+            watchdog_trips: 0,
+            refused: 0,
+            running: true,
         });
         let device = Device::new(cfg, model, master, Arc::clone(&shared));
-        let thread = std::thread::Builder::new()
-            .name("sim-servo-peer".into())
-            .spawn(move || device.run())?;
-        Ok((
-            Self {
-                shared,
-                thread: Some(thread),
-                path,
-            },
-            slave,
-        ))
+        let dev = DeviceThread::spawn("sim-servo-peer", path, shared, move || device.run())?;
+        Ok((Self { dev }, slave))
     }
 
     /// The host end's device path (`/dev/pts/N`).
     pub fn path(&self) -> &str {
-        &self.path
+        self.dev.path()
     }
 
     /// A snapshot of the device.
     pub fn status(&self) -> ServoPeerStatus {
-        *lock(&self.shared.status)
+        self.dev.status()
     }
 
     /// Flips one bit (inside the CRC-covered bytes) in each of the next `n` state frames.
     pub fn corrupt_states(&self, n: u32) {
-        lock(&self.shared.ctl).corrupt_states += n;
+        self.dev.ctl().corrupt_states += n;
     }
 
     /// Stops (or resumes) sending states; setpoints are still read.
     pub fn stall(&self, on: bool) {
-        lock(&self.shared.ctl).stall = on;
+        self.dev.ctl().stall = on;
     }
 
     /// Stops (or resumes) reading setpoints: they pile up in the line and the watchdog
     /// sees none.
     pub fn deafen(&self, on: bool) {
-        lock(&self.shared.ctl).deaf = on;
+        self.dev.ctl().deaf = on;
     }
 
     /// A hardware fault appears (amplifier, encoder…): the drives go off and the fault is
     /// latched until [`clear_fault`](Self::clear_fault) and a power-off setpoint.
     pub fn inject_fault(&self, code: FaultCode) {
-        lock(&self.shared.ctl).hw_fault = Some(code);
+        self.dev.ctl().hw_fault = Some(code);
     }
 
     /// The hardware fault's cause is gone (the latch still waits for a power-off setpoint).
     pub fn clear_fault(&self) {
-        lock(&self.shared.ctl).hw_fault = None;
+        self.dev.ctl().hw_fault = None;
     }
 
     /// Pulls the cable: closes the device's end and waits for the thread.
     pub fn unplug(mut self) {
-        self.stop();
-    }
-
-    fn stop(&mut self) {
-        lock(&self.shared.ctl).unplug = true;
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-impl Drop for ServoPeer {
-    fn drop(&mut self) {
-        self.stop();
+        self.dev.stop();
     }
 }
 
