@@ -23,6 +23,14 @@ pub enum EmulatedError {
     LinkDown,
 }
 
+impl crate::hw::ErrorCode for EmulatedError {
+    fn code(&self) -> &'static str {
+        match self {
+            EmulatedError::LinkDown => "link_down",
+        }
+    }
+}
+
 #[derive(Debug, Default)]
 struct Shared {
     q: Cell<Joints>,

@@ -53,10 +53,18 @@ pub trait Clock {
     fn wait_until(&mut self, deadline_ns: u64);
 }
 
+/// A stable snake-case code for an error, so that the loop can log which error it was
+/// without formatting (allocating) its text: the driver's `Display` names the details, the
+/// log names the kind (`timeout`, `crc_burst`, `disconnected`, …).
+pub trait ErrorCode {
+    /// The code.
+    fn code(&self) -> &'static str;
+}
+
 /// The arm's joint servo controller.
 pub trait RobotBackend {
     /// Link or device error. `Copy`, string-free.
-    type Error: Copy + Debug + Display;
+    type Error: Copy + Debug + Display + ErrorCode;
     /// The newest measured joint state at `now_ns`. An error means the link is lost (no fresh
     /// state within the backend's own timeout), the frame was bad, or the device faulted.
     fn read(&mut self, now_ns: u64) -> Result<JointFeedback, Self::Error>;
@@ -67,7 +75,7 @@ pub trait RobotBackend {
 /// The wrist force/torque sensor.
 pub trait ForceSensor {
     /// Link or device error. `Copy`, string-free.
-    type Error: Copy + Debug + Display;
+    type Error: Copy + Debug + Display + ErrorCode;
     /// The newest sample received since the last call, or `None` when none arrived.
     fn read(&mut self, now_ns: u64) -> Result<Option<WrenchSample>, Self::Error>;
     /// Re-zeroes the sensor at the present load (ATI `SB`). Not for the loop: at start-up and

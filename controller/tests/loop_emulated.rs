@@ -10,6 +10,7 @@ use controller::kinematics::Puma560;
 use controller::modes::{Mode, OperatorCommand as Op};
 use controller::registration_intake::LinkStatus;
 use controller::rt::StepClock;
+use controller::telemetry::Telemetry;
 use registration::wire::Bone;
 use rig::{Rig, registration, rig_for};
 
@@ -391,4 +392,19 @@ fn a_lost_publisher_pauses_and_a_robot_link_failure_faults() {
     }
     assert_eq!(rig.ctl.mode(), Mode::Fault);
     assert!(clock.now_ns() > 0);
+    // The driver's error kind is in the log, once for the run of 100 failing cycles.
+    let link_notes: Vec<(&str, f64)> = rig
+        .telemetry
+        .try_iter()
+        .filter_map(|t| match t {
+            Telemetry::Note {
+                what: "robot_link_error",
+                detail,
+                value,
+                ..
+            } => Some((detail, value)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(link_notes, [("link_down", 1.0)]);
 }

@@ -108,6 +108,14 @@ pub enum FtError {
     Disconnected,
 }
 
+impl controller::hw::ErrorCode for FtError {
+    fn code(&self) -> &'static str {
+        match self {
+            FtError::Disconnected => "disconnected",
+        }
+    }
+}
+
 /// The simulated wrist force/torque sensor.
 #[derive(Debug)]
 pub struct SimForceSensor {

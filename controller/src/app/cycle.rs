@@ -17,7 +17,7 @@ use safety::{
 use super::exec::Exec;
 use super::job::PlannedBone;
 use super::{AppError, ControllerConfig};
-use crate::hw::{ForceSensor, JointFeedback, RobotBackend, WrenchSample};
+use crate::hw::{ErrorCode, ForceSensor, JointFeedback, RobotBackend, WrenchSample};
 use crate::kinematics::Puma560;
 use crate::modes::{
     Event, HardwareFault, JogMode, Mode, ModeMachine, OperatorCommand, Outcome as ModeOutcome,
@@ -98,6 +98,8 @@ pub struct Controller {
     quit: bool,
     hw_errors_robot: u64,
     hw_errors_ft: u64,
+    /// The last link error logged per link (robot, force sensor), until the links are clean.
+    hw_error_logged: [Option<&'static str>; 2],
     clean_cycles: u32,
     last_decision: Option<Decision>,
     last_lateness_ns: u64,
@@ -161,6 +163,7 @@ impl Controller {
             quit: false,
             hw_errors_robot: 0,
             hw_errors_ft: 0,
+            hw_error_logged: [None; 2],
             clean_cycles: 0,
             last_decision: None,
             last_lateness_ns: 0,
@@ -351,10 +354,11 @@ impl Controller {
                     self.feed(now_ns, Event::Fault(HardwareFault::Robot));
                 }
             }
-            Err(_) => {
+            Err(e) => {
                 clean = false;
                 self.fb_age = self.fb_age.saturating_add(1);
                 self.hw_errors_robot += 1;
+                self.note_hw_error(now_ns, HardwareFault::Robot, e.code());
                 self.feed(now_ns, Event::Fault(HardwareFault::Robot));
             }
         }
@@ -365,20 +369,37 @@ impl Controller {
                 self.have_wrench = true;
             }
             Ok(None) => self.wrench_age = self.wrench_age.saturating_add(1),
-            Err(_) => {
+            Err(e) => {
                 clean = false;
                 self.wrench_age = self.wrench_age.saturating_add(1);
                 self.hw_errors_ft += 1;
+                self.note_hw_error(now_ns, HardwareFault::ForceSensor, e.code());
                 self.feed(now_ns, Event::Fault(HardwareFault::ForceSensor));
             }
         }
         if clean {
             self.clean_cycles = self.clean_cycles.saturating_add(1);
             if self.clean_cycles == FAULT_CLEAR_CYCLES {
+                self.hw_error_logged = [None; 2];
                 self.feed(now_ns, Event::FaultCleared);
             }
         } else {
             self.clean_cycles = 0;
+        }
+    }
+
+    /// Logs a link error (`robot_link_error` / `force_sensor_error`, the error's code, the
+    /// link's error count) when it differs from the last one logged for that link, so a run
+    /// of the same error is one line; the memory clears with the fault (links clean for
+    /// `FAULT_CLEAR_CYCLES`).
+    fn note_hw_error(&mut self, now_ns: u64, link: HardwareFault, code: &'static str) {
+        let (i, what, count) = match link {
+            HardwareFault::Robot => (0, "robot_link_error", self.hw_errors_robot),
+            HardwareFault::ForceSensor => (1, "force_sensor_error", self.hw_errors_ft),
+        };
+        if self.hw_error_logged[i] != Some(code) {
+            self.hw_error_logged[i] = Some(code);
+            self.note(now_ns, what, code, count as f64);
         }
     }
 
@@ -767,8 +788,9 @@ impl Controller {
         };
         let out = self.gate.check(&input, &self.arm);
         let decision = out.decision;
-        if io.robot.command(now_ns, out.command).is_err() {
+        if let Err(e) = io.robot.command(now_ns, out.command) {
             self.hw_errors_robot += 1;
+            self.note_hw_error(now_ns, HardwareFault::Robot, e.code());
             self.clean_cycles = 0;
             self.feed(now_ns, Event::Fault(HardwareFault::Robot));
         }

@@ -156,6 +156,21 @@ pub enum SerialError {
     },
 }
 
+impl crate::hw::ErrorCode for SerialError {
+    fn code(&self) -> &'static str {
+        match self {
+            SerialError::Timeout { .. } => "timeout",
+            SerialError::CrcBurst { .. } => "crc_burst",
+            SerialError::BadFrames { .. } => "bad_frames",
+            SerialError::DeviceFault { .. } => "device_fault",
+            SerialError::Disconnected { .. } => "disconnected",
+            SerialError::StalledWrite { .. } => "stalled_write",
+            SerialError::BadSetpoint { .. } => "bad_setpoint",
+            SerialError::Io { .. } => "io",
+        }
+    }
+}
+
 impl SerialError {
     /// The link the error comes from.
     pub fn link(&self) -> Link {

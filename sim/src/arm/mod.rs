@@ -31,6 +31,15 @@ pub enum ArmError {
     TimeReversed,
 }
 
+impl controller::hw::ErrorCode for ArmError {
+    fn code(&self) -> &'static str {
+        match self {
+            ArmError::LinkTimeout => "link_timeout",
+            ArmError::TimeReversed => "time_reversed",
+        }
+    }
+}
+
 /// Link faults of the simulated arm, for the fault campaign.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LinkFault {
