@@ -99,11 +99,13 @@ fn plan(a: &PlanArgs) -> Result<(), String> {
         None => plan.default_robot_from_ct,
     };
     let bone = load_bone(&plan.model)?;
+    // Timed as the controller times it (`app::plan_bone`): within the gate's joint speeds.
+    let arm = Puma560::corke();
     let planned = plan_trajectory(
         &plan,
         &bone,
         &robot_from_ct,
-        &Puma560::corke(),
+        &arm.with_limits(controller::app::gated_limits(&arm)),
         &ReachOptions::default(),
     )
     .map_err(|e| format!("{}: {e}", a.plan.display()))?;
