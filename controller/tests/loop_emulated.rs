@@ -5,10 +5,11 @@ mod rig;
 
 use controller::app::{Controller, plan_bone};
 use controller::app::{Io, LoopHooks, LoopLimits, StepReport, run_loop};
+use controller::emulated::{EmulatedArm, EmulatedForceSensor};
 use controller::hw::Clock;
 use controller::kinematics::Puma560;
 use controller::modes::{Mode, OperatorCommand as Op};
-use controller::registration_intake::LinkStatus;
+use controller::registration_intake::{FixedRegistrations, LinkStatus};
 use controller::rt::StepClock;
 use controller::telemetry::Telemetry;
 use registration::wire::Bone;
@@ -33,18 +34,29 @@ impl<R, T, S, F: FnMut(&mut Controller, u64, &StepReport) -> bool> LoopHooks<R, 
     }
 }
 
+/// Runs the rig's loop on `clock` (kept by the caller, so time goes on across calls).
+fn run_on(
+    rig: &mut Rig,
+    clock: &mut StepClock,
+    limits: LoopLimits,
+    hooks: &mut impl LoopHooks<EmulatedArm, EmulatedForceSensor<Puma560>, FixedRegistrations>,
+) -> controller::app::LoopReport {
+    let mut io = Io {
+        robot: &mut rig.arm,
+        ft: &mut rig.ft,
+        registrations: &mut rig.regs,
+    };
+    run_loop(&mut rig.ctl, clock, &mut io, limits, hooks)
+}
+
+/// Runs the rig's loop on a fresh clock with a script.
 fn run<F: FnMut(&mut Controller, u64, &StepReport) -> bool>(
     rig: &mut Rig,
     limits: LoopLimits,
     f: F,
 ) -> controller::app::LoopReport {
     let mut clock = StepClock::new(1_000_000_000);
-    let mut io = Io {
-        robot: &mut rig.arm,
-        ft: &mut rig.ft,
-        registrations: &mut rig.regs,
-    };
-    run_loop(&mut rig.ctl, &mut clock, &mut io, limits, &mut Script { f })
+    run_on(rig, &mut clock, limits, &mut Script { f })
 }
 
 /// Boots, waits for Ready, holds the enabling device and starts.
@@ -240,21 +252,15 @@ fn a_new_registration_mid_cut_pauses_until_accepted() {
     let replanned = plan_bone(&rig.plans[0], &Puma560::corke(), &moved, 2).unwrap();
     let mut clock = StepClock::new(1_000_000_000);
     {
-        let mut io = Io {
-            robot: &mut rig.arm,
-            ft: &mut rig.ft,
-            registrations: &mut rig.regs,
-        };
         let mut start = Script {
             f: |ctl: &mut Controller, now: u64, r: &StepReport| {
                 start_when_ready(ctl, now, r);
                 true
             },
         };
-        run_loop(
-            &mut rig.ctl,
+        run_on(
+            &mut rig,
             &mut clock,
-            &mut io,
             LoopLimits {
                 duration_ns: Some(20_000_000_000),
                 ..Default::default()
@@ -270,11 +276,6 @@ fn a_new_registration_mid_cut_pauses_until_accepted() {
     {
         let planned = rig.planned.clone();
         let mut replanned = Some(Box::new(replanned));
-        let mut io = Io {
-            robot: &mut rig.arm,
-            ft: &mut rig.ft,
-            registrations: &mut rig.regs,
-        };
         let mut script = Script {
             f: |ctl: &mut Controller, now: u64, r: &StepReport| {
                 assert!(
@@ -301,10 +302,9 @@ fn a_new_registration_mid_cut_pauses_until_accepted() {
                 true
             },
         };
-        run_loop(
-            &mut rig.ctl,
+        run_on(
+            &mut rig,
             &mut clock,
-            &mut io,
             LoopLimits {
                 duration_ns: Some(30_000_000_000),
                 ..Default::default()
@@ -329,23 +329,15 @@ fn a_lost_publisher_pauses_and_a_robot_link_failure_faults() {
             true
         },
     };
-    {
-        let mut io = Io {
-            robot: &mut rig.arm,
-            ft: &mut rig.ft,
-            registrations: &mut rig.regs,
-        };
-        run_loop(
-            &mut rig.ctl,
-            &mut clock,
-            &mut io,
-            LoopLimits {
-                duration_ns: Some(10_000_000_000),
-                ..Default::default()
-            },
-            &mut started,
-        );
-    }
+    run_on(
+        &mut rig,
+        &mut clock,
+        LoopLimits {
+            duration_ns: Some(10_000_000_000),
+            ..Default::default()
+        },
+        &mut started,
+    );
     assert_eq!(rig.ctl.mode(), Mode::Executing);
     rig.regs.set_link(
         Bone::Tibia,
@@ -354,42 +346,26 @@ fn a_lost_publisher_pauses_and_a_robot_link_failure_faults() {
             heartbeat_age_ns: 0,
         },
     );
-    {
-        let mut io = Io {
-            robot: &mut rig.arm,
-            ft: &mut rig.ft,
-            registrations: &mut rig.regs,
-        };
-        run_loop(
-            &mut rig.ctl,
-            &mut clock,
-            &mut io,
-            LoopLimits {
-                max_cycles: Some(100),
-                ..Default::default()
-            },
-            &mut controller::app::NoHooks,
-        );
-    }
+    run_on(
+        &mut rig,
+        &mut clock,
+        LoopLimits {
+            max_cycles: Some(100),
+            ..Default::default()
+        },
+        &mut controller::app::NoHooks,
+    );
     assert_eq!(rig.ctl.mode(), Mode::Paused);
     rig.arm.set_link_down(true);
-    {
-        let mut io = Io {
-            robot: &mut rig.arm,
-            ft: &mut rig.ft,
-            registrations: &mut rig.regs,
-        };
-        run_loop(
-            &mut rig.ctl,
-            &mut clock,
-            &mut io,
-            LoopLimits {
-                max_cycles: Some(100),
-                ..Default::default()
-            },
-            &mut controller::app::NoHooks,
-        );
-    }
+    run_on(
+        &mut rig,
+        &mut clock,
+        LoopLimits {
+            max_cycles: Some(100),
+            ..Default::default()
+        },
+        &mut controller::app::NoHooks,
+    );
     assert_eq!(rig.ctl.mode(), Mode::Fault);
     assert!(clock.now_ns() > 0);
     // The driver's error kind is in the log, once for the run of 100 failing cycles.
