@@ -339,11 +339,11 @@ fn a_straight_groove_removes_its_analytic_volume() {
     assert!((world.bones()[0].grid().removed_m3() * 1e9 - removed_mm3).abs() < 1e-6);
 }
 
-#[test]
-fn where_two_planes_meet_each_allows_the_others_cut() {
-    // Plane A: z = PLANE_Z for x < 0 (normal +z); plane B: a 45° chamfer for x > 0 (normal
-    // (1, 0, 1)/√2) through the same edge. A's boundary reaches 3 mm past the edge, over B's
-    // region: there cutting B removes bone below A, which B allows.
+/// Two planes meeting at an edge, both cut with a ball burr, chamfer B `b_too_deep_m` deeper
+/// than planned. Plane A: z = PLANE_Z for x < 0 (normal +z); plane B: a 45° chamfer for
+/// x > 0 (normal (1, 0, 1)/√2) through the same edge. A's boundary reaches 3 mm past the edge,
+/// over B's region: there cutting B removes bone below A, which B allows.
+fn cut_two_planes_meeting(b_too_deep_m: f64) -> (World, BoneReport) {
     let lo = Vector3::new(-20e-3, -15e-3, -20e-3);
     let hi = Vector3::new(20e-3, 15e-3, TOP);
     let edge = Point3::new(0.0, 0.0, PLANE_Z);
@@ -397,8 +397,9 @@ fn where_two_planes_meet_each_allows_the_others_cut() {
         } else {
             (18e-3, -18e-3)
         };
-        path.push(plane.from_plane(&Vector3::new(u, v0, R)));
-        path.push(plane.from_plane(&Vector3::new(u, v1, R)));
+        let deep = if plane.name == "b" { b_too_deep_m } else { 0.0 };
+        path.push(plane.from_plane(&Vector3::new(u, v0, R - deep)));
+        path.push(plane.from_plane(&Vector3::new(u, v1, R - deep)));
     };
     for k in 0..=24 {
         pass(&a, -24e-3 + k as f64 * 1e-3, k);
@@ -409,6 +410,12 @@ fn where_two_planes_meet_each_allows_the_others_cut() {
     let mut t = 0;
     drive(&mut world, &mut t, &path, 0.05);
     let report = world.evaluate(&EvalParams::default()).remove(0);
+    (world, report)
+}
+
+#[test]
+fn where_two_planes_meet_each_allows_the_others_cut() {
+    let (world, report) = cut_two_planes_meeting(0.0);
     for p in &report.planes {
         assert!(p.max_overcut_mm < 0.01, "{p:?}");
         assert!(p.removed_outside_mm3 < 1e-6, "{p:?}");
@@ -429,75 +436,7 @@ fn where_two_planes_meet_each_allows_the_others_cut() {
 fn an_overcut_near_the_edge_is_measured_from_the_nearest_plane() {
     // As above, but the chamfer B is cut 0.2 mm too deep. The points removed beyond B near the
     // edge lie inside A's boundary, up to 3 mm below A: the overcut is their 0.2 mm beyond B.
-    // Plane A: z = PLANE_Z for x < 0 (normal +z); plane B: a 45° chamfer for x > 0 (normal
-    // (1, 0, 1)/√2) through the same edge. A's boundary reaches 3 mm past the edge, over B's
-    // region: there cutting B removes bone below A, which B allows.
-    let lo = Vector3::new(-20e-3, -15e-3, -20e-3);
-    let hi = Vector3::new(20e-3, 15e-3, TOP);
-    let edge = Point3::new(0.0, 0.0, PLANE_Z);
-    let a = CutPlane::new(
-        "a",
-        edge,
-        Vector3::z(),
-        Vector3::x(),
-        vec![
-            Point2::new(-25e-3, -20e-3),
-            Point2::new(3e-3, -20e-3),
-            Point2::new(3e-3, 20e-3),
-            Point2::new(-25e-3, 20e-3),
-        ],
-    )
-    .unwrap();
-    let n = Vector3::new(1.0, 0.0, 1.0).normalize();
-    let b = CutPlane::new(
-        "b",
-        edge,
-        n,
-        Vector3::new(1.0, 0.0, -1.0),
-        vec![
-            Point2::new(-3e-3, -20e-3),
-            Point2::new(30e-3, -20e-3),
-            Point2::new(30e-3, 20e-3),
-            Point2::new(-3e-3, 20e-3),
-        ],
-    )
-    .unwrap();
-    let bounds = Bounds {
-        min_ct: Point3::from(lo),
-        max_ct: Point3::from(hi),
-    };
-    let bone = VoxelBone::from_sdf(
-        "femur",
-        box_sdf(lo, hi),
-        &bounds,
-        vec![a.clone(), b.clone()],
-        robot_from_ct(),
-        &BoneParams::default(),
-    )
-    .unwrap();
-    let mut world = World::new(R, ForceParams::default());
-    world.add_bone(bone);
-    // Passes along y: on A for x ∈ [−24, 0] mm, then on B for u ∈ [0, 28] mm, 1 mm apart.
-    let mut path = vec![a.from_plane(&Vector3::new(-24e-3, -18e-3, 12e-3))];
-    let mut pass = |plane: &CutPlane, u: f64, k: usize| {
-        let (v0, v1) = if k.is_multiple_of(2) {
-            (-18e-3, 18e-3)
-        } else {
-            (18e-3, -18e-3)
-        };
-        let deep = if plane.name == "b" { 0.2e-3 } else { 0.0 };
-        path.push(plane.from_plane(&Vector3::new(u, v0, R - deep)));
-        path.push(plane.from_plane(&Vector3::new(u, v1, R - deep)));
-    };
-    for k in 0..=24 {
-        pass(&a, -24e-3 + k as f64 * 1e-3, k);
-    }
-    for k in 0..=28 {
-        pass(&b, k as f64 * 1e-3, k + 1);
-    }
-    let mut t = 0;
-    drive(&mut world, &mut t, &path, 0.05);
-    let report = world.evaluate(&EvalParams::default()).remove(0);
+    let (_, report) = cut_two_planes_meeting(0.2e-3);
     let a = &report.planes[0];
     let b = &report.planes[1];
     assert!((b.max_overcut_mm - 0.2).abs() < 0.03, "{b:?}");
