@@ -11,8 +11,9 @@
 //!
 //! From it: the covariance of the estimate `Σ = σ̂² H⁻¹` (σ̂² = Σr²/(N − 6), r the point-to-plane
 //! residuals) and the predicted target registration error `TRE(r) = √tr(A Σ Aᵀ)`,
-//! `A = [−[r − c]×, I]`. The prediction covers the random error of the data only: a systematic
-//! error (a model that differs from the bone, matching to vertices) adds to it.
+//! `A = [−[r − c]×, I]`. Without a [`ModelError`] the prediction covers the random error of the
+//! data only; with one, also the model's correlated error (a systematic error such as matching
+//! to vertices still adds to it).
 
 use crate::surface::{Matching, Surface};
 use nalgebra::{Matrix3, Matrix6, Point3, Vector3, Vector6};
@@ -93,28 +94,50 @@ fn name_direction(rot: &Vector3<f64>, tr: &Vector3<f64>) -> (String, String) {
     (name, description)
 }
 
-/// Analyses data points already moved into the model frame.
+/// How far the model may be from the bone it was made of: the CT's segmentation and
+/// reconstruction error, a smooth offset of the surface along its normal (docs/sim.md, "The
+/// world file": about 0.3–0.5 mm RMS for a 1 mm CT, correlated over about 10 mm).
+///
+/// Unlike the digitizer's noise it does not average out over the points: neighbours within a
+/// correlation length share it. The covariance takes it as the sandwich
+/// `H⁻¹ (σ_w² H + Jᵀ K J) H⁻¹`, `K_ij = σ_m² exp(−|p_i − p_j|² / 2ℓ²)`, with the white part
+/// σ_w² = max(σ̂² − σ_m², 0) (the residuals already carry the model error's variance).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelError {
+    /// RMS of the offset, metres.
+    pub rms: f64,
+    /// Its correlation length, metres.
+    pub correlation: f64,
+}
+
+impl ModelError {
+    /// A 1 mm CT's: 0.4 mm RMS, correlated over 10 mm (the realistic world's defaults).
+    pub const CT_1MM: ModelError = ModelError {
+        rms: 0.4e-3,
+        correlation: 10e-3,
+    };
+}
+
+/// Analyses data points already moved into the model frame; `model_error`, when given, adds
+/// the model's correlated error to the covariance ([`ModelError`]).
 pub fn analyse(
     surface: &Surface,
     data_in_model: &[Point3<f64>],
     matching: Matching,
+    model_error: Option<&ModelError>,
 ) -> Diagnostics {
     let n = data_in_model.len();
     let centre = crate::geometry::centroid(data_in_model);
-    let length_scale = (data_in_model
-        .iter()
-        .map(|p| (p - centre).norm_squared())
-        .sum::<f64>()
-        / n.max(1) as f64)
-        .sqrt()
-        .max(1e-9);
+    let length_scale = crate::geometry::rms_radius(data_in_model).max(1e-9);
     let mut h = Matrix6::<f64>::zeros();
     let mut rss = 0.0;
+    let mut rows = Vec::with_capacity(n);
     for p in data_in_model {
         let c = surface.closest(p, matching);
         let nrm = c.normal;
         let a = (p - centre).cross(&nrm);
         let j = Vector6::new(a.x, a.y, a.z, nrm.x, nrm.y, nrm.z);
+        rows.push(j);
         h += j * j.transpose();
         let r = (p - c.point).dot(&nrm);
         rss += r * r;
@@ -157,7 +180,23 @@ pub fn analyse(
     } else {
         f64::NAN
     };
-    let covariance = invert_spd(&h).map(|hi| hi * (sigma * sigma));
+    let covariance = invert_spd(&h).map(|hi| match model_error {
+        None => hi * (sigma * sigma),
+        Some(m) => {
+            let white = (sigma * sigma - m.rms * m.rms).max(0.0);
+            let mut jkj = Matrix6::<f64>::zeros();
+            let two_l2 = 2.0 * m.correlation * m.correlation;
+            for (i, (ji, pi)) in rows.iter().zip(data_in_model).enumerate() {
+                jkj += ji * ji.transpose() * (m.rms * m.rms);
+                for (jj, pj) in rows[i + 1..].iter().zip(&data_in_model[i + 1..]) {
+                    let k = m.rms * m.rms * (-(pi - pj).norm_squared() / two_l2).exp();
+                    let cross = ji * jj.transpose() * k;
+                    jkj += cross + cross.transpose();
+                }
+            }
+            hi * white + hi * jkj * hi
+        }
+    });
     Diagnostics {
         directions,
         weakest_constraint,
@@ -288,7 +327,7 @@ mod tests {
                 )
             })
             .collect();
-        let d = analyse(&s, &data, Matching::Triangles);
+        let d = analyse(&s, &data, Matching::Triangles, None);
         // Free: translation along x and y, rotation about z.
         let free: Vec<_> = d.directions[..3].iter().map(|x| x.name.clone()).collect();
         assert!(free.contains(&"rotation about z".to_string()), "{free:?}");

@@ -115,6 +115,13 @@ pub fn centroid(points: &[Point3<f64>]) -> Point3<f64> {
     Point3::from(sum / points.len() as f64)
 }
 
+/// RMS distance of a point set from its centroid (0 for an empty one): the length that turns
+/// a rotation into a displacement.
+pub fn rms_radius(points: &[Point3<f64>]) -> f64 {
+    let c = centroid(points);
+    (points.iter().map(|p| (p - c).norm_squared()).sum::<f64>() / points.len().max(1) as f64).sqrt()
+}
+
 /// Principal spreads of a point set: the RMS distances from the centroid along its three
 /// principal axes, largest first, and the axes (columns).
 pub fn principal_spreads(points: &[Point3<f64>]) -> (Vector3<f64>, Matrix3<f64>) {

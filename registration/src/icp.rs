@@ -211,7 +211,7 @@ fn point_to_plane_step(
 /// Solves `(JᵀJ + λI) x = −Jᵀr` for `x = (ω, t)` and builds the exact rigid step
 /// `p ↦ c + R(ω)(p − c) + t`. The tiny damping λ keeps free directions (a surface of revolution)
 /// from blowing up: they simply do not move.
-fn solve_plane_step(
+pub(crate) fn solve_plane_step(
     jtj: &Matrix6<f64>,
     jtr: &Vector6<f64>,
     center: &Point3<f64>,

@@ -23,6 +23,7 @@
 
 pub mod bvh;
 pub mod diagnostics;
+pub mod envelope;
 pub mod error;
 pub mod evaluate;
 pub mod experiment;

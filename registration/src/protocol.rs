@@ -16,6 +16,7 @@
 
 use crate::Error;
 use crate::diagnostics::{self, Diagnostics};
+use crate::envelope::Envelope;
 use crate::geometry::{centroid, principal_spreads, rotation_about, transform_difference};
 use crate::icp::{IcpOptions, IcpOutcome, icp};
 use crate::landmarks::{Preregistration, preregister};
@@ -58,6 +59,12 @@ pub struct Options {
     pub restarts: Restarts,
     /// Settings of [`Restarts::Schedule`].
     pub schedule: Schedule,
+    /// The last stage: the fit under the layer model ([`crate::envelope`]) for points a layer
+    /// (cartilage, soft tissue) lifted off the bone; `None` ends with least squares (the paper).
+    pub envelope: Option<Envelope>,
+    /// The model's own error, for the covariance and the predicted TRE
+    /// ([`diagnostics::ModelError`]); `None`: the model is the bone.
+    pub model_error: Option<diagnostics::ModelError>,
 }
 
 impl Default for Options {
@@ -75,6 +82,8 @@ impl Default for Options {
             seed: 0,
             restarts: Restarts::default(),
             schedule: Schedule::default(),
+            envelope: Some(Envelope::default()),
+            model_error: Some(diagnostics::ModelError::CT_1MM),
         }
     }
 }
@@ -86,6 +95,7 @@ impl Options {
             max_restarts: 0,
             outlier_rounds: 0,
             restarts: Restarts::Paper,
+            envelope: None,
             ..Options::default()
         }
     }
@@ -94,6 +104,7 @@ impl Options {
     pub fn paper() -> Self {
         Options {
             restarts: Restarts::Paper,
+            envelope: None,
             ..Options::default()
         }
     }
@@ -124,6 +135,8 @@ pub struct Timing {
     pub restarts: f64,
     /// Outlier elimination and the registrations after it.
     pub outliers: f64,
+    /// The envelope stage.
+    pub envelope: f64,
     /// Constraint analysis.
     pub diagnostics: f64,
     /// The whole protocol.
@@ -149,6 +162,11 @@ pub struct Registration {
     pub restarts: usize,
     /// Indices of the data points removed as outliers, ascending.
     pub outliers: Vec<usize>,
+    /// Indices of the inliers the envelope stage judged lifted off the bone by a layer
+    /// (cartilage, soft tissue), ascending: not in `rms` nor in the diagnostics.
+    pub lifted: Vec<usize>,
+    /// The envelope stage's estimates, when it ran.
+    pub envelope: Option<EnvelopeSummary>,
     /// Number of data points in the final registration.
     pub inliers: usize,
     /// Distance of every data point to the model surface at the final estimate (see
@@ -169,6 +187,24 @@ pub struct Registration {
     pub timing: Timing,
     /// Everything a user should know about (weak landmarks, weak directions, many outliers).
     pub warnings: Vec<String>,
+}
+
+/// What the envelope stage estimated.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct EnvelopeSummary {
+    /// Whether its estimate was taken (false: it moved farther than a layer can explain, and
+    /// the least-squares estimate was kept; the verdict refuses such a registration).
+    pub applied: bool,
+    /// The surface component's σ, mm.
+    pub sigma_mm: f64,
+    /// Estimated share of the inliers on a layer.
+    pub layer_share: f64,
+    /// EM iterations.
+    pub iterations: usize,
+    /// How far the stage moved the estimate: rotation, degrees…
+    pub moved_deg: f64,
+    /// …and translation at the data centroid, mm.
+    pub moved_mm: f64,
 }
 
 /// ICP then restarts; returns the best outcome, the restarts made and the iterations spent.
@@ -377,13 +413,97 @@ pub fn register(
         }
         _ => {}
     }
-    let (d, signed) = signed_distances(surface, data, &best.model_from_data);
     timing.outliers = t0.elapsed().as_secs_f64();
+    let mut lifted = Vec::new();
+    let mut envelope = None;
+    if let Some(e) = &opts.envelope {
+        let t0 = Instant::now();
+        let index: Vec<usize> = (0..data.len()).filter(|&i| mask[i]).collect();
+        let inliers = select(data, &mask);
+        let fit = crate::envelope::fit(
+            surface,
+            &inliers,
+            &best.model_from_data,
+            opts.icp.matching,
+            e,
+        );
+        let c = best.model_from_data * centroid(&inliers);
+        let (moved_rad, moved_mm) =
+            transform_difference(&fit.model_from_data, &best.model_from_data, &c);
+        // A layer up to L thick biases least squares by less than L at the centroid and by
+        // less than L over the data's radius in rotation; a larger move is not a layer's
+        // correction but the EM wandering off (from a wrong minimum, typically): keep least
+        // squares and say so (the verdict refuses it). So too when most points would be on a
+        // layer: cartilage covers the articular surfaces, not the bone.
+        let radius = crate::geometry::rms_radius(&inliers);
+        let plausible = |fit: &crate::envelope::EnvelopeFit, from: &Isometry3<f64>| {
+            let (a, d) = transform_difference(&fit.model_from_data, from, &c);
+            d <= e.layer_max && a * radius <= e.layer_max && fit.layer_share <= e.max_layer_share
+        };
+        let applied = plausible(&fit, &best.model_from_data);
+        if applied {
+            lifted = fit.lifted().into_iter().map(|i| index[i]).collect();
+            // Never more than the diagnostics can spare.
+            if index.len() - lifted.len() < MIN_DATA_POINTS {
+                lifted.clear();
+            }
+            for &i in &lifted {
+                mask[i] = false;
+            }
+            best.model_from_data = fit.model_from_data;
+            // The search's minima were scored under least squares, which a layer flattens (two
+            // poses a few degrees apart fit a lifted cloud about as well): score them under the
+            // layer model too, each refitted from where it was (where the refit is plausible),
+            // by the layer model's score ([`crate::envelope::EnvelopeFit::score`]) — so the
+            // verdict compares rivals with the answer under the model the answer was fitted by.
+            for m in &mut minima {
+                let f = crate::envelope::fit(
+                    surface,
+                    &inliers,
+                    &m.model_from_data,
+                    opts.icp.matching,
+                    e,
+                );
+                let f = if plausible(&f, &m.model_from_data) {
+                    f
+                } else {
+                    crate::envelope::score_at(
+                        surface,
+                        &inliers,
+                        &m.model_from_data,
+                        opts.icp.matching,
+                        e,
+                    )
+                };
+                m.model_from_data = f.model_from_data;
+                m.score = f.score;
+            }
+        } else {
+            warnings.push(format!(
+                "envelope: the layer fit moved the estimate {:.1}° / {:.1} mm with {:.0}% of the points on a layer, more than a layer of {:.1} mm can explain: kept least squares",
+                moved_rad.to_degrees(),
+                moved_mm * 1e3,
+                fit.layer_share * 100.0,
+                e.layer_max * 1e3
+            ));
+        }
+        iterations += fit.iterations;
+        envelope = Some(EnvelopeSummary {
+            applied,
+            sigma_mm: fit.sigma * 1e3,
+            layer_share: fit.layer_share,
+            iterations: fit.iterations,
+            moved_deg: moved_rad.to_degrees(),
+            moved_mm: moved_mm * 1e3,
+        });
+        timing.envelope = t0.elapsed().as_secs_f64();
+    }
+    let (d, signed) = signed_distances(surface, data, &best.model_from_data);
 
     let outliers: Vec<usize> = mask
         .iter()
         .enumerate()
-        .filter(|(_, m)| !**m)
+        .filter(|(i, m)| !**m && lifted.binary_search(i).is_err())
         .map(|(i, _)| i)
         .collect();
     let inliers_moved: Vec<Point3<f64>> = data
@@ -393,7 +513,12 @@ pub fn register(
         .map(|(p, _)| best.model_from_data * p)
         .collect();
     let t0 = Instant::now();
-    let diagnostics = diagnostics::analyse(surface, &inliers_moved, opts.icp.matching);
+    let diagnostics = diagnostics::analyse(
+        surface,
+        &inliers_moved,
+        opts.icp.matching,
+        opts.model_error.as_ref(),
+    );
     timing.diagnostics = t0.elapsed().as_secs_f64();
     warnings.extend(diagnostics.warnings());
     if outliers.len() * 5 > data.len() {
@@ -419,6 +544,8 @@ pub fn register(
         restarts,
         inliers: data.len() - outliers.len(),
         outliers,
+        lifted,
+        envelope,
         distances: d,
         signed_distances,
         restart_scheme: opts.restarts,

@@ -170,6 +170,8 @@ pub struct TimingReport {
     pub restarts: f64,
     /// Outlier elimination and registration again.
     pub outliers: f64,
+    /// The envelope stage (points lifted by a layer).
+    pub envelope: f64,
     /// Constraint analysis and predicted TRE.
     pub diagnostics: f64,
 }
@@ -186,6 +188,7 @@ impl TimingReport {
             icp: ms(t.icp),
             restarts: ms(t.restarts),
             outliers: ms(t.outliers),
+            envelope: ms(t.envelope),
             diagnostics: ms(t.diagnostics + tre_s),
         }
     }
@@ -213,8 +216,14 @@ pub struct ResultReport {
     pub restarts: usize,
     /// Indices (0-based, in the data file) of the points removed as outliers.
     pub outliers: Vec<usize>,
-    /// Number of data points in the final registration.
+    /// Number of data points in the final registration (the lifted ones included).
     pub inliers: usize,
+    /// Indices (0-based) of the inliers the envelope stage judged lifted off the bone by a
+    /// layer (cartilage, soft tissue): in the fit with a weight near zero, not in `rms_mm` nor
+    /// in the diagnostics (docs/registration.md, "The envelope stage").
+    pub lifted: Vec<usize>,
+    /// The envelope stage's estimates (`null` when it was off).
+    pub envelope: Option<crate::protocol::EnvelopeSummary>,
     /// Phase timings.
     pub timing_ms: TimingReport,
     /// Constraint analysis.
@@ -377,6 +386,8 @@ impl ResultReport {
             restarts: r.restarts,
             outliers: r.outliers.clone(),
             inliers: r.inliers,
+            lifted: r.lifted.clone(),
+            envelope: r.envelope,
             timing_ms: TimingReport::new(&r.timing, ctx.load_s, ctx.surface_s, tre_s),
             diagnostics,
             landmarks,

@@ -76,7 +76,8 @@ impl Default for Schedule {
 pub struct Minimum {
     /// Where it is.
     pub model_from_data: Isometry3<f64>,
-    /// Its trimmed RMS over all the data, metres.
+    /// Its trimmed RMS over all the data, metres (after the envelope stage: refitted under the
+    /// layer model, its surface σ; [`crate::protocol::register`]).
     pub score: f64,
 }
 

@@ -4,15 +4,19 @@
 //! `validity.evidence`.
 //!
 //! - **Finite, constrained**: every figure finite and no free direction (the covariance exists).
+//! - **Layer fit**: the envelope stage ([`crate::envelope`]), when it ran, found the bone under
+//!   the points within what a layer can explain.
 //! - **Residual**: RMS over the inliers at most `max_rms` (1 mm).
 //! - **Check points** (`--check-points`): every verification point within
 //!   `check_point_tolerance` (1 mm) of the model surface.
 //! - **Wrong-minimum detector**, measured on the basin experiment (`tka-sim basin`,
 //!   docs/registration.md): a right registration leaves most digitized points on the surface
-//!   (`near_share`: the share of *all* points, outliers included, within `near_distance`), and
+//!   (`near_share`: the share of *all* points, outliers included, within `near_distance`, or on
+//!   the layer the envelope stage found above the bone, [`crate::envelope`]), and
 //!   none deep inside the bone, where a digitizer tip cannot be (`inside_share`: the share more
 //!   than `inside_depth` inside); and no other minimum the restarts found, far from the answer,
-//!   fits the data nearly as well (`rival_ratio`: the rival's trimmed RMS over the answer's).
+//!   fits the data nearly as well (`rival_ratio`: the rival's trimmed RMS over the answer's;
+//!   after the envelope stage every minimum is refitted and scored under the layer model).
 //!   A wrong minimum on a near-symmetric surface with a small residual fails the last; a wrong
 //!   minimum elsewhere fails the first two.
 
@@ -94,10 +98,12 @@ pub struct Verdict {
 /// (metres, see [`crate::protocol::check_point_distances`]).
 pub fn judge(reg: &Registration, check_points: Option<&[f64]>, c: &Criteria) -> Verdict {
     let n = reg.distances.len().max(1) as f64;
+    // On the surface, or on the layer the envelope stage found above it.
     let near_share = reg
         .distances
         .iter()
-        .filter(|&&d| d <= c.near_distance)
+        .enumerate()
+        .filter(|&(i, &d)| d <= c.near_distance || reg.lifted.binary_search(&i).is_ok())
         .count() as f64
         / n;
     let inside_share = reg
@@ -107,33 +113,29 @@ pub fn judge(reg: &Registration, check_points: Option<&[f64]>, c: &Criteria) -> 
         .count() as f64
         / n;
     let centre = reg.diagnostics.centre;
+    // The minima are refitted under the layer model when the envelope stage moved the answer.
+    let searched = &reg.model_from_data;
     let answer_score = reg
         .minima
         .iter()
         .filter(|m| {
-            let (a, d) = crate::geometry::transform_difference(
-                &m.model_from_data,
-                &reg.model_from_data,
-                &centre,
-            );
+            let (a, d) =
+                crate::geometry::transform_difference(&m.model_from_data, searched, &centre);
             a <= c.rival_angle && d <= c.rival_distance
         })
         .map(|m| m.score)
         .fold(f64::INFINITY, f64::min);
     let rival = rival(
         &reg.minima,
-        &reg.model_from_data,
+        searched,
         &centre,
         c.rival_angle,
         c.rival_distance,
     );
     let (rival_ratio, rival_angle_deg, rival_distance_mm) = match rival {
         Some(r) if answer_score.is_finite() && answer_score > 0.0 => {
-            let (a, d) = crate::geometry::transform_difference(
-                &r.model_from_data,
-                &reg.model_from_data,
-                &centre,
-            );
+            let (a, d) =
+                crate::geometry::transform_difference(&r.model_from_data, searched, &centre);
             (
                 Some(r.score / answer_score),
                 Some(a.to_degrees()),
@@ -156,6 +158,14 @@ pub fn judge(reg: &Registration, check_points: Option<&[f64]>, c: &Criteria) -> 
     let mut reasons = Vec::new();
     if !(reg.rms.is_finite() && reg.diagnostics.covariance.is_some()) {
         reasons.push("invalid: a figure is not finite or a direction is unconstrained".into());
+    }
+    if let Some(e) = &reg.envelope
+        && !e.applied
+    {
+        reasons.push(format!(
+            "invalid: the bone under the points was not found: the layer fit moved {:.1}° / {:.1} mm from least squares",
+            e.moved_deg, e.moved_mm
+        ));
     }
     if !(reg.rms <= c.max_rms) {
         reasons.push(format!(

@@ -121,12 +121,20 @@ fn the_verdict_flags_a_wrong_minimum_and_passes_the_right_one() {
             if within(&b, &r, &c.truth) {
                 right += 1;
                 right_flagged += !v.valid as u32;
+                if !v.valid {
+                    eprintln!(
+                        "right flagged: {:?} {:?} {:?}",
+                        v.reasons, r.envelope, v.evidence
+                    );
+                }
             } else {
                 let e = error_transform(&r.model_from_data, &c.truth, &centroid(&b.fiducials));
                 eprintln!(
-                    "wrong: {:.2}° {:.2} mm {:?}",
+                    "wrong: {:.2}° {:.2} mm lifted {} env {:?} {:?}",
                     e.angle.to_degrees(),
                     e.position_error() * 1e3,
+                    r.lifted.len(),
+                    r.envelope,
                     v.evidence
                 );
                 wrong += 1;

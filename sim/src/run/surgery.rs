@@ -316,6 +316,10 @@ pub(crate) struct RegistrarSpec {
     pub name: String,
     /// `--robot-from-data FILE` (a tracker's calibration), if any.
     pub robot_from_data: Option<PathBuf>,
+    /// What the registrar is told of the model's accuracy (`--model-error-mm`,
+    /// `--model-error-correlation-mm`): RMS and correlation length, mm; `None`: the model is
+    /// the bone (the exact world).
+    pub model_error_mm: Option<(f64, f64)>,
 }
 
 impl RegistrarSpec {
@@ -339,6 +343,7 @@ impl RegistrarSpec {
             seed,
             name: "registration".into(),
             robot_from_data: None,
+            model_error_mm: None,
         }
     }
 
@@ -390,6 +395,11 @@ impl RegistrarSpec {
         if let Some(f) = &self.robot_from_data {
             cmd.arg("--robot-from-data").arg(f);
         }
+        let (rms, correlation) = self.model_error_mm.unwrap_or((0.0, 10.0));
+        cmd.arg("--model-error-mm")
+            .arg(rms.to_string())
+            .arg("--model-error-correlation-mm")
+            .arg(correlation.to_string());
         for (k, v) in self.isolation.env_vars() {
             cmd.env(k, v);
         }
@@ -438,17 +448,21 @@ impl RegistrarSpec {
 
 /// Starts `tka-register register … --publish` for one bone and waits until its result file
 /// exists (the registration is done and published).
-pub(crate) fn start_registrar(
-    exe: &Path,
-    bone: Bone,
-    model: &Path,
-    dir: &Path,
-    service: &str,
-    isolation: &Isolation,
-    seed: u64,
-) -> Result<Child, Error> {
-    let spec = RegistrarSpec::new(exe, bone, model, dir, service, isolation, seed);
+pub(crate) fn start_registrar(spec: &RegistrarSpec) -> Result<Child, Error> {
     spec.wait_published(spec.spawn()?)
+}
+
+/// What the registrar is told of the model's accuracy in `world`: the CT error field's RMS
+/// with the staircase's share (slice/√24: slice/√12 on a surface oblique to the scan axis, about
+/// half of that variance on average), its correlation length; `None` without a CT error.
+fn declared_model_error_mm(world: &crate::realism::WorldErrors) -> Option<(f64, f64)> {
+    let ct = &world.ct_model;
+    ct.enabled.then(|| {
+        (
+            ct.rms_mm.hypot(ct.slice_mm / 24f64.sqrt()),
+            ct.correlation_mm,
+        )
+    })
 }
 
 /// Scores a registration result against the truth.
@@ -598,15 +612,19 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
                 opts.points
             );
         }
-        let child = start_registrar(
-            &opts.register_exe,
-            tb.bone(),
-            model,
-            dir,
-            &service,
-            &isolation,
-            opts.seed,
-        )?;
+        let spec = RegistrarSpec {
+            model_error_mm: declared_model_error_mm(&opts.world),
+            ..RegistrarSpec::new(
+                &opts.register_exe,
+                tb.bone(),
+                model,
+                dir,
+                &service,
+                &isolation,
+                opts.seed,
+            )
+        };
+        let child = start_registrar(&spec)?;
         registrars.0.push((tb.bone(), child));
     }
 

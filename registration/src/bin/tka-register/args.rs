@@ -134,6 +134,19 @@ pub struct ProtocolArgs {
     /// Outlier elimination rounds (0 disables the outlier pass).
     #[arg(long, default_value_t = 3)]
     pub outlier_rounds: usize,
+    /// Thickest layer (cartilage, soft tissue) that can lift a digitized point off the bone,
+    /// mm: the envelope stage fits the bone under such points (docs/registration.md); 0 ends
+    /// with least squares, as the paper does.
+    #[arg(long, default_value_t = 2.5)]
+    pub layer_max_mm: f64,
+    /// The model's own error, RMS, mm (CT segmentation: about 0.4 mm for a 1 mm CT): part of
+    /// the covariance and the predicted TRE (docs/registration.md); 0 treats the model as the
+    /// bone.
+    #[arg(long, default_value_t = 0.4)]
+    pub model_error_mm: f64,
+    /// Correlation length of the model's error, mm.
+    #[arg(long, default_value_t = 10.0)]
+    pub model_error_correlation_mm: f64,
     /// Magnitude of the restart rotation, degrees.
     #[arg(long, default_value_t = 0.5)]
     pub perturbation_deg: f64,
@@ -381,6 +394,23 @@ impl ProtocolArgs {
                 RestartsArg::Schedule => registration::restarts::Restarts::Schedule,
             },
             schedule: registration::restarts::Schedule::default(),
+            envelope: match positive("layer-max-mm", self.layer_max_mm)? {
+                0.0 => None,
+                mm => Some(registration::envelope::Envelope {
+                    layer_max: mm / 1000.0,
+                    ..registration::envelope::Envelope::default()
+                }),
+            },
+            model_error: match positive("model-error-mm", self.model_error_mm)? {
+                0.0 => None,
+                mm => Some(registration::diagnostics::ModelError {
+                    rms: mm / 1000.0,
+                    correlation: positive(
+                        "model-error-correlation-mm",
+                        self.model_error_correlation_mm,
+                    )? / 1000.0,
+                }),
+            },
         })
     }
 }
