@@ -226,6 +226,19 @@ fn a_deliberate_overcut_of_0_3_mm_is_measured() {
 }
 
 #[test]
+fn a_cut_left_proud_is_measured_where_it_is_not_called_unmeasured() {
+    // A registration 0.8 mm off leaves the whole plane 0.8 mm proud: every cell is uncut, and
+    // the plane's position error is 0.8 mm — a figure, not a blank.
+    let report = cut(&passes(-16e-3, 16e-3, 1e-3), |_, _| R + 0.8e-3);
+    let p = &report.planes[0];
+    assert!(p.uncut_fraction.unwrap() > 0.99, "{p:?}");
+    let pos = p.position_error_mm.expect("a proud cut is measured");
+    assert!((pos - 0.8).abs() < 0.05, "{p:?}");
+    assert!(p.offset_mm.unwrap() > 0.0, "proud is positive");
+    assert!(p.orientation_error_deg.unwrap() < 0.05, "{p:?}");
+}
+
+#[test]
 fn a_tilt_of_half_a_degree_is_measured() {
     let tilt = 0.5f64.to_radians();
     let report = cut(&passes(-16e-3, 16e-3, 1e-3), |u, _| {

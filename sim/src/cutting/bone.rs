@@ -18,7 +18,8 @@ pub struct BoneParams {
     /// How far the height maps reach beyond each boundary polygon, m.
     pub dexel_margin_m: f64,
     /// The height maps record the tool envelope up to this height above each plane, m
-    /// (above: "not reached"; it must exceed the uncut tolerance of the evaluation).
+    /// (above: "not reached"; it must exceed the uncut tolerance of the evaluation, and it is
+    /// the proudest cut the evaluation can measure: 3 mm, three times the domain's 1 mm).
     pub dexel_band_m: f64,
     /// Tool positions whose lowest point is deeper than this below a plane are not recorded
     /// in its map, m (the measurable overcut).
@@ -31,7 +32,7 @@ impl Default for BoneParams {
             voxel_m: 0.5e-3,
             dexel_spacing_m: 0.15e-3,
             dexel_margin_m: 2e-3,
-            dexel_band_m: 1e-3,
+            dexel_band_m: 3e-3,
             dexel_depth_m: 5e-3,
         }
     }

@@ -232,6 +232,8 @@ pub fn evaluate_plane(bone: &VoxelBone, map: &DexelMap, params: &EvalParams) -> 
         .filter(|m| !std::ptr::eq(*m, map))
         .map(DexelMap::plane)
         .collect();
+    // Below the top of the map's band: the tool was there.
+    let reached = map.band_m() * (1.0 - 1e-6);
     let forbidden = |p: &Point3<f64>| {
         bone.grid().initial_distance(p) < 0.0 && !allowed(&others, p, params.outside_tolerance_m)
     };
@@ -267,12 +269,18 @@ pub fn evaluate_plane(bone: &VoxelBone, map: &DexelMap, params: &EvalParams) -> 
             let surface = Vector3::new(uv.x, uv.y, low);
             if low > params.uncut_tolerance_m {
                 uncut += 1;
-            } else if !belongs_to_another(
-                &others,
-                &plane.from_plane(&surface),
-                low,
-                params.outside_tolerance_m,
-            ) {
+            }
+            // Every cell the tool reached is a sample of the cut surface, however far from the
+            // plan: a cut 0.8 mm proud is measured as 0.8 mm, not "not measured". The robust
+            // fit below drops the cells the tool only grazed (corners it could not reach).
+            if low < reached
+                && !belongs_to_another(
+                    &others,
+                    &plane.from_plane(&surface),
+                    low,
+                    params.outside_tolerance_m,
+                )
+            {
                 pts.push(surface);
             }
         }
@@ -291,6 +299,7 @@ pub fn evaluate_plane(bone: &VoxelBone, map: &DexelMap, params: &EvalParams) -> 
         planned_area_mm2: planned as f64 * cell_mm2,
         samples: pts.len(),
     };
+    let pts = trim_to_plane(pts);
     if let Some(fit) = fit_plane(&pts) {
         let c = centroid_uv / planned as f64;
         // Height of the fitted plane over the planned area's centroid.
@@ -347,6 +356,32 @@ fn deepest_removed_bone(
         below = h;
     }
     None
+}
+
+/// The samples of one flat cut: a least-squares plane, then the samples farther from it than
+/// three robust σ (1.4826 × the median absolute residual, at least 0.1 mm) dropped and the
+/// plane fitted again, three times. What goes: the cells the tool only grazed (corners and
+/// edges the burr cannot reach, a neighbour's surface), which would tilt the fit; what stays:
+/// the machined floor, wherever it is.
+fn trim_to_plane(mut pts: Vec<Vector3<f64>>) -> Vec<Vector3<f64>> {
+    for _ in 0..3 {
+        let Some(fit) = fit_plane(&pts) else {
+            return pts;
+        };
+        let mut r: Vec<f64> = pts
+            .iter()
+            .map(|p| fit.normal.dot(&(p - fit.centroid)).abs())
+            .collect();
+        let mid = r.len() / 2;
+        let (_, median, _) = r.select_nth_unstable_by(mid, f64::total_cmp);
+        let limit = (3.0 * 1.4826 * *median).max(0.1e-3);
+        let before = pts.len();
+        pts.retain(|p| fit.normal.dot(&(p - fit.centroid)).abs() <= limit);
+        if pts.len() == before {
+            break;
+        }
+    }
+    pts
 }
 
 /// A least-squares plane in plane coordinates (u, v, height).
