@@ -1,8 +1,12 @@
 //! Self-contained HTML pages: escaping, tables, a page with inline CSS (no JavaScript, no
-//! network), and [`references`], which lists every image and link a page refers to (the tests
-//! check that each exists).
+//! network), [`references`], which lists every image and link a page refers to, and
+//! [`check_references`], which checks that each exists next to the page (the tests of every
+//! page writer call it).
 
 use std::fmt::Write as _;
+use std::path::Path;
+
+use crate::Error;
 
 /// `s` with `& < > " '` escaped for HTML text and attribute values.
 pub fn escape(s: &str) -> String {
@@ -29,6 +33,8 @@ pub enum Td {
     Num(String),
     /// A verdict: `true` green "pass", `false` red "FAIL", with the given text.
     Verdict(bool, String),
+    /// A link: `href` (relative to the page) and its text.
+    Link(String, String),
 }
 
 impl Td {
@@ -135,6 +141,12 @@ impl Page {
                         if *ok { "pass" } else { "fail" },
                         escape(t)
                     ),
+                    Td::Link(h, t) => write!(
+                        self.body,
+                        "<td><a href=\"{}\">{}</a></td>",
+                        escape(h),
+                        escape(t)
+                    ),
                 };
             }
             let _ = writeln!(self.body, "</tr>");
@@ -202,6 +214,31 @@ pub fn references(html: &str) -> Vec<String> {
     out
 }
 
+/// Reads the page at `path` and checks that every image and link it refers to (fragments,
+/// `mailto:` and absolute URLs aside; the pages this crate writes have none of the latter) is
+/// a file relative to it; returns the references, or names the first that is missing.
+pub fn check_references(path: &Path) -> Result<Vec<String>, Error> {
+    let html = std::fs::read_to_string(path).map_err(|source| Error::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let dir = path.parent().unwrap_or_else(|| Path::new("."));
+    let refs = references(&html);
+    for r in &refs {
+        if r.starts_with('#') || r.starts_with("mailto:") || r.contains("://") {
+            continue;
+        }
+        let file = r.split('#').next().unwrap_or(r);
+        if !dir.join(file).is_file() {
+            return Err(Error::invalid(
+                &path.display().to_string(),
+                format!("refers to {r}, which does not exist"),
+            ));
+        }
+    }
+    Ok(refs)
+}
+
 fn unescape(s: &str) -> String {
     s.replace("&quot;", "\"")
         .replace("&#39;", "'")
@@ -224,6 +261,7 @@ mod tests {
                 &[vec![
                     Td::Text("<x>".into()),
                     Td::Verdict(false, "FAIL".into()),
+                    Td::Link("femur/campaign.html".into(), "femur".into()),
                 ]],
             )
             .p("src=\"not-a-reference.png\" in text");
@@ -236,8 +274,22 @@ mod tests {
             vec![
                 "femur_anterior.png",
                 "femur_anterior.png",
-                "controller/report.html"
+                "controller/report.html",
+                "femur/campaign.html"
             ]
         );
+        let dir = std::env::temp_dir().join(format!("tka-report-refs-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("controller")).unwrap();
+        let page = dir.join("page.html");
+        std::fs::write(&page, &html).unwrap();
+        std::fs::write(dir.join("femur_anterior.png"), b"").unwrap();
+        let err = check_references(&page).unwrap_err().to_string();
+        assert!(err.contains("controller/report.html"), "{err}");
+        std::fs::write(dir.join("controller/report.html"), b"").unwrap();
+        assert!(check_references(&page).is_err());
+        std::fs::create_dir_all(dir.join("femur")).unwrap();
+        std::fs::write(dir.join("femur/campaign.html"), b"").unwrap();
+        assert_eq!(check_references(&page).unwrap().len(), 4);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
