@@ -1,6 +1,7 @@
 //! `basin.json` and the tables `tka-sim basin` prints: success rate against the start angle
 //! per method (and per bone, point count and offset), the wrong-minimum detector's confusion
-//! table, and the time per registration.
+//! table, and the time per registration; the success rate drawn against the start angle
+//! (`basin_success.png`) and a page with it and the tables (`basin.html`).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -248,7 +249,149 @@ struct ResultsJson<'a> {
     results: &'a [Outcome],
 }
 
-/// Writes `dir/basin.json` and `dir/basin.md`.
+/// The page's file name in the output folder.
+pub const BASIN_HTML: &str = "basin.html";
+/// The success rate against the start angle, in the output folder.
+pub const BASIN_PNG: &str = "basin_success.png";
+
+/// The goal of the experiment: at least 95% within 1°/1 mm at every start angle up to 30°.
+pub const GOAL_RATE: f64 = 0.95;
+
+/// Per method, its success rate (%) at each start angle (°), in the angles' order.
+pub fn success_curves(summaries: &[MethodSummary]) -> Vec<tka_report::plot::Series> {
+    summaries
+        .iter()
+        .map(|m| {
+            let mut points: Vec<(f64, f64)> = m
+                .success_by_angle
+                .iter()
+                .filter_map(|(a, r)| Some((a.parse::<f64>().ok()?, 100.0 * r)))
+                .filter(|(_, r)| r.is_finite())
+                .collect();
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            tka_report::plot::Series {
+                label: m.method.clone(),
+                points,
+            }
+        })
+        .collect()
+}
+
+/// Writes `dir/basin_success.png` and `dir/basin.html` (the plot, the success and verdict
+/// tables, links to the JSON and the cases); returns the page's path.
+pub fn write_page(dir: &Path, summaries: &[MethodSummary]) -> Result<std::path::PathBuf, Error> {
+    use tka_report::html::{Page, Td};
+    let mut page = Page::new("Registration from far starts: the basin experiment");
+    page.p(
+        "Success: the registration ends within 1° and 1 mm of the truth. Starts are drawn at          each angle and offset from the true pose (docs/registration.md, \"Far starts\").",
+    );
+    let mut links = Vec::new();
+    for (f, text) in [
+        ("basin.json", "basin.json (every run)"),
+        ("basin.md", "basin.md (every table)"),
+        ("cases.json", "cases.json (the cases, for other programs)"),
+    ] {
+        if dir.join(f).is_file() {
+            links.push((f.to_owned(), text.to_owned()));
+        }
+    }
+    if !links.is_empty() {
+        page.links(&links);
+    }
+    let curves = success_curves(summaries);
+    if curves.iter().any(|c| !c.points.is_empty()) {
+        let img = tka_report::plot::curves(
+            "success rate against the start angle",
+            "start angle from the truth (°)",
+            "within 1° and 1 mm (%)",
+            &curves,
+            &[tka_report::plot::Marker {
+                at: 100.0 * GOAL_RATE,
+                label: format!("goal {:.0}% (up to 30°)", 100.0 * GOAL_RATE),
+            }],
+        );
+        let path = dir.join(BASIN_PNG);
+        let bytes = img
+            .and_then(|i| i.to_png(BASIN_PNG, "success rate against the start angle"))
+            .map_err(|e| Error::Setup(format!("{}: {e}", path.display())))?;
+        std::fs::write(&path, bytes).map_err(|e| Error::io(&path, e))?;
+        page.figure(
+            BASIN_PNG,
+            "success rate against the start angle, per restart scheme",
+            Some(700),
+        );
+    }
+    let angles: Vec<String> = summaries
+        .first()
+        .map(|m| {
+            let mut a: Vec<(f64, String)> = m
+                .success_by_angle
+                .keys()
+                .filter_map(|k| Some((k.parse::<f64>().ok()?, k.clone())))
+                .collect();
+            a.sort_by(|x, y| x.0.total_cmp(&y.0));
+            a.into_iter().map(|(_, k)| k).collect()
+        })
+        .unwrap_or_default();
+    let header: Vec<String> = std::iter::once("method".to_owned())
+        .chain(angles.iter().map(|a| format!("{a}°")))
+        .collect();
+    let header: Vec<&str> = header.iter().map(String::as_str).collect();
+    let rows: Vec<Vec<Td>> = summaries
+        .iter()
+        .map(|m| {
+            std::iter::once(Td::Text(m.method.clone()))
+                .chain(angles.iter().map(|a| {
+                    let r = m.success_by_angle.get(a).copied().unwrap_or(f64::NAN);
+                    let within_goal_range = a.parse::<f64>().is_ok_and(|a| a <= 30.0);
+                    let text = format!("{:.0}%", 100.0 * r);
+                    if within_goal_range {
+                        Td::Verdict(r >= GOAL_RATE, text)
+                    } else {
+                        Td::Num(text)
+                    }
+                }))
+                .collect()
+        })
+        .collect();
+    page.h2("Success rate against the start angle");
+    page.table(&header, &rows);
+    page.h2("The verdict against the truth");
+    let rows: Vec<Vec<Td>> = summaries
+        .iter()
+        .map(|m| {
+            let c = &m.confusion;
+            vec![
+                Td::Text(m.method.clone()),
+                Td::Num(m.runs.to_string()),
+                Td::Num(c.success_valid.to_string()),
+                Td::Num(c.success_invalid.to_string()),
+                Td::Verdict(c.failure_valid == 0, c.failure_valid.to_string()),
+                Td::Num(c.failure_invalid.to_string()),
+                Td::num(Some(m.median_ms), 2),
+                Td::num(Some(m.p95_ms), 2),
+            ]
+        })
+        .collect();
+    page.table(
+        &[
+            "method",
+            "runs",
+            "within, valid",
+            "within, invalid",
+            "beyond, valid (missed)",
+            "beyond, invalid",
+            "median ms",
+            "p95 ms",
+        ],
+        &rows,
+    );
+    let path = dir.join(BASIN_HTML);
+    std::fs::write(&path, page.finish()).map_err(|e| Error::io(&path, e))?;
+    Ok(path)
+}
+
+/// Writes `dir/basin.json` and `dir/basin.md`, then the plot and the page ([`write_page`]).
 pub fn write_results(
     dir: &Path,
     outcomes: &[Outcome],
@@ -266,5 +409,56 @@ pub fn write_results(
     let text = serde_json::to_string(&json).map_err(|e| Error::Setup(e.to_string()))?;
     std::fs::write(&path, text + "\n").map_err(|e| Error::io(&path, e))?;
     let path = dir.join("basin.md");
-    std::fs::write(&path, tables).map_err(|e| Error::io(&path, e))
+    std::fs::write(&path, tables).map_err(|e| Error::io(&path, e))?;
+    write_page(dir, summaries).map(|_| ())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn summary(method: &str, rates: &[(f64, f64)]) -> MethodSummary {
+        MethodSummary {
+            method: method.into(),
+            success_by_angle: rates.iter().map(|(a, r)| (format!("{a}"), *r)).collect(),
+            runs: 40,
+            confusion: Confusion {
+                success_valid: 30,
+                failure_valid: 1,
+                ..Confusion::default()
+            },
+            median_ms: 4.0,
+            p95_ms: 9.0,
+        }
+    }
+
+    #[test]
+    fn the_page_draws_the_success_rate_against_the_angle_and_its_files_exist() {
+        let dir = std::env::temp_dir().join(format!("basin-page-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("basin.json"), "{}").unwrap();
+        // Angles as BTreeMap keys sort as text ("10" before "5"); the curve sorts them.
+        let s = [
+            summary(
+                "schedule",
+                &[(0.0, 1.0), (5.0, 1.0), (10.0, 1.0), (60.0, 0.9)],
+            ),
+            summary("paper", &[(0.0, 1.0), (5.0, 0.9), (10.0, 0.5), (60.0, 0.1)]),
+        ];
+        let curves = success_curves(&s);
+        let xs: Vec<f64> = curves[1].points.iter().map(|p| p.0).collect();
+        assert_eq!(xs, [0.0, 5.0, 10.0, 60.0]);
+        assert_eq!(curves[1].points[2].1, 50.0);
+        let page = write_page(&dir, &s).unwrap();
+        let refs = tka_report::html::check_references(&page).unwrap();
+        assert!(refs.iter().any(|r| r == BASIN_PNG), "{refs:?}");
+        assert!(refs.iter().any(|r| r == "basin.json"), "{refs:?}");
+        let html = std::fs::read_to_string(&page).unwrap();
+        // The paper's 50% at 10° is a failed cell (within the goal's 30°); 10% at 60° is not
+        // judged.
+        assert!(html.contains("<td class=\"fail\">50%</td>"), "{html}");
+        assert!(html.contains("<td class=\"num\">10%</td>"), "{html}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

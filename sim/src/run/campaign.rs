@@ -109,6 +109,15 @@ pub struct RunLine {
     pub registration_angle_deg: Vec<f64>,
     /// Registration translation errors per bone, mm.
     pub registration_translation_mm: Vec<f64>,
+    /// Predicted TRE per bone (largest at the plane centres; absent when the registration
+    /// gave none), mm, in the order of `registration`.
+    pub registration_predicted_tre_mm: Vec<Option<f64>>,
+    /// Actual TRE per bone (largest at the plane centres), mm.
+    pub registration_actual_tre_mm: Vec<f64>,
+    /// Position error of every plane (absent: not measurable), mm, in the order of `planes`.
+    pub plane_position_error_mm: Vec<Option<f64>>,
+    /// Orientation error of every plane, degrees, in the order of `planes`.
+    pub plane_orientation_error_deg: Vec<Option<f64>>,
     /// Simulated seconds, wall seconds.
     pub simulated_s: f64,
     /// Wall time of the run, s.
@@ -246,6 +255,18 @@ pub fn summarise(reports: &[SurgeryReport], wall_s: f64) -> CampaignReport {
                 .fold(0.0, f64::max),
             registration_angle_deg: r.registration.iter().map(|g| g.angle_deg).collect(),
             registration_translation_mm: r.registration.iter().map(|g| g.translation_mm).collect(),
+            registration_predicted_tre_mm: r
+                .registration
+                .iter()
+                .map(|g| g.predicted_tre_mm)
+                .collect(),
+            registration_actual_tre_mm: r.registration.iter().map(|g| g.actual_tre_mm).collect(),
+            plane_position_error_mm: r.planes.iter().map(|p| p.eval.position_error_mm).collect(),
+            plane_orientation_error_deg: r
+                .planes
+                .iter()
+                .map(|p| p.eval.orientation_error_deg)
+                .collect(),
             simulated_s: r.simulated_s,
             wall_s: r.wall_s,
         })

@@ -3,6 +3,7 @@
 //! campaigns built on it.
 
 pub mod budget;
+pub mod budget_plots;
 pub mod campaign;
 pub mod campaign_plots;
 pub mod cut;

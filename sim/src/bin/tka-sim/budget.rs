@@ -1,6 +1,7 @@
 //! `tka-sim budget [--runs N] [--out DIR]`: the error budget (docs/accuracy.md). The surgery
 //! with no error source, each source of the world file alone, and all of them, N seeds each,
-//! over every core; prints the table and writes DIR/budget.json.
+//! over every core; prints the table and writes DIR/budget.json, its plots and DIR/budget.html
+//! (with one campaign page per source, DIR/SOURCE/campaign.html).
 
 use std::path::PathBuf;
 
@@ -131,6 +132,8 @@ pub fn run(a: &Args) -> Result<(), sim::Error> {
     let text = serde_json::to_string_pretty(&rows).map_err(|e| sim::Error::Setup(e.to_string()))?;
     registration::io::write_atomic(&path, (text + "\n").as_bytes())
         .map_err(|e| sim::Error::Setup(format!("{}: {e}", path.display())))?;
+    // The pictures and the pages, next to the JSON (docs/accuracy.md).
+    let files = sim::run::budget_plots::write_budget_plots(&a.out, &rows)?;
     print(&rows);
     println!(
         "\n{} surgeries in {:.0} s ({:.1} per minute)",
@@ -140,5 +143,8 @@ pub fn run(a: &Args) -> Result<(), sim::Error> {
             / rows.first().map_or(1.0, |r| r.detail.wall_s.max(1e-9))
     );
     println!("report: {}", path.display());
+    if let Some(page) = files.last() {
+        println!("page: {}", page.display());
+    }
     Ok(())
 }

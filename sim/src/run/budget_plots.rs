@@ -1,0 +1,278 @@
+//! The error budget's pictures, next to budget.json, and its page (`budget.html`): per error
+//! source, the share of planes within 1 mm / 1° and 0.5 mm / 0.5°, the planes' position and
+//! orientation errors (p95 and max) against the goals, and the predicted against the actual
+//! TRE; and one campaign page per source (`SOURCE/campaign.html`, [`write_campaign_page`])
+//! with that source's histograms.
+//!
+//! Drawn from the budget's rows alone, with the campaign's helpers ([`Pictures`],
+//! [`tre_scatter`]): one drawing path for both.
+
+use std::path::{Path, PathBuf};
+
+use tka_report::html::{Page, Td};
+use tka_report::plot::{Bars, Marker, Series, bars};
+
+use super::budget::{BudgetRow, Spread};
+use super::campaign::{TIGHT_DEG, TIGHT_MM};
+use super::campaign_plots::{
+    BASIN_HTML, Pictures, goal_lines, tre_points, tre_scatter, write_campaign_page,
+};
+use super::surgery::{GOAL_DEG, GOAL_MM};
+use crate::error::Error;
+
+/// The page's file name in the budget's folder.
+pub const BUDGET_HTML: &str = "budget.html";
+
+fn sources(rows: &[BudgetRow]) -> Vec<String> {
+    rows.iter().map(|r| r.source.clone()).collect()
+}
+
+/// Per source, the share of all planes within 1 mm / 1° and within 0.5 mm / 0.5°, percent.
+pub fn within_bars(rows: &[BudgetRow]) -> Bars {
+    Bars {
+        categories: sources(rows),
+        series: vec![
+            (
+                format!("≤ {GOAL_MM} mm / {GOAL_DEG}°"),
+                rows.iter()
+                    .map(|r| 100.0 * r.planes_within_1mm_1deg)
+                    .collect(),
+            ),
+            (
+                format!("≤ {TIGHT_MM} mm / {TIGHT_DEG}°"),
+                rows.iter()
+                    .map(|r| 100.0 * r.planes_within_05mm_05deg)
+                    .collect(),
+            ),
+        ],
+    }
+}
+
+/// Per source, the p95 and the largest of one plane error.
+pub fn spread_bars(rows: &[BudgetRow], of: fn(&BudgetRow) -> &Spread) -> Bars {
+    Bars {
+        categories: sources(rows),
+        series: vec![
+            ("p95".into(), rows.iter().map(|r| of(r).p95).collect()),
+            ("max".into(), rows.iter().map(|r| of(r).max).collect()),
+        ],
+    }
+}
+
+/// Per source, every run's (predicted, actual) TRE of every bone.
+pub fn tre_by_source(rows: &[BudgetRow]) -> Vec<Series> {
+    rows.iter()
+        .map(|r| Series {
+            label: r.source.clone(),
+            points: (0..r.detail.registration.len())
+                .flat_map(|k| tre_points(&r.detail.per_run, k))
+                .collect(),
+        })
+        .filter(|s| !s.points.is_empty())
+        .collect()
+}
+
+/// Writes the budget's pictures, `budget.html` and each source's campaign page into `dir`;
+/// returns the files.
+pub fn write_budget_plots(dir: &Path, rows: &[BudgetRow]) -> Result<Vec<PathBuf>, Error> {
+    let mut pics = Pictures::new(dir)?;
+    let runs = rows.first().map_or(0, |r| r.runs);
+    let mut source_pages = Vec::new();
+    if !rows.is_empty() {
+        pics.save(
+            "budget_within.png",
+            bars(
+                &format!("planes within the goals, per error source ({runs} runs each)"),
+                "planes within (%)",
+                &within_bars(rows),
+                &[Marker {
+                    at: 95.0,
+                    label: "95%".into(),
+                }],
+            ),
+        )?;
+        pics.save(
+            "budget_position.png",
+            bars(
+                "plane position error per error source (all planes of all runs)",
+                "position error (mm)",
+                &spread_bars(rows, |r| &r.position_mm),
+                &goal_lines(GOAL_MM, "mm"),
+            ),
+        )?;
+        pics.save(
+            "budget_orientation.png",
+            bars(
+                "plane orientation error per error source (all planes of all runs)",
+                "orientation error (°)",
+                &spread_bars(rows, |r| &r.orientation_deg),
+                &goal_lines(GOAL_DEG, "°"),
+            ),
+        )?;
+        let tre = tre_by_source(rows);
+        if !tre.is_empty() {
+            pics.save(
+                "budget_tre.png",
+                tre_scatter(
+                    "predicted against actual TRE per error source (both bones)",
+                    &tre,
+                ),
+            )?;
+        }
+        for r in rows {
+            let stem = crate::evaluate::file_stem(&r.source);
+            let title = format!("Error budget: {}, {} runs", r.source, r.runs);
+            write_campaign_page(&dir.join(&stem), &r.detail, &title)?;
+            source_pages.push(format!("{stem}/campaign.html"));
+        }
+    }
+    let mut page = Page::new(&format!("Error budget, {runs} runs per source"));
+    page.p(
+        "The surgery with no error source (none), each source of the world file alone, and \
+         all of them, over the same seeds. Plane errors are over all planes of all runs, \
+         measured on the true bone against the plan (docs/accuracy.md, \"The error budget\").",
+    );
+    let mut links = Vec::new();
+    if dir.join("budget.json").is_file() {
+        links.push(("budget.json".to_owned(), "budget.json".to_owned()));
+    }
+    if dir.join(BASIN_HTML).is_file() {
+        links.push((
+            BASIN_HTML.into(),
+            "the registration's success rate against the start angle (basin)".into(),
+        ));
+    }
+    if !links.is_empty() {
+        page.links(&links);
+    }
+    let s3 = |x: &Spread| Td::Text(format!("{:.3} / {:.3} / {:.3}", x.mean, x.p95, x.max));
+    let table: Vec<Vec<Td>> = rows
+        .iter()
+        .zip(&source_pages)
+        .map(|(r, href)| {
+            vec![
+                Td::Link(href.clone(), r.source.clone()),
+                Td::Num(r.runs.to_string()),
+                Td::Verdict(
+                    r.planes_within_1mm_1deg >= 1.0,
+                    format!("{:.1}%", 100.0 * r.planes_within_1mm_1deg),
+                ),
+                Td::Verdict(
+                    r.planes_within_05mm_05deg >= 0.95,
+                    format!("{:.1}%", 100.0 * r.planes_within_05mm_05deg),
+                ),
+                s3(&r.position_mm),
+                s3(&r.orientation_deg),
+                Td::Verdict(
+                    r.tre_within_2x >= 1.0,
+                    format!("{:.0}%", 100.0 * r.tre_within_2x),
+                ),
+            ]
+        })
+        .collect();
+    page.table(
+        &[
+            "source (its campaign page)",
+            "runs",
+            "planes ≤ 1 mm / 1°",
+            "planes ≤ 0.5 mm / 0.5°",
+            "position mm (mean / p95 / max)",
+            "orientation ° (mean / p95 / max)",
+            "runs with TRE ≤ 2× predicted",
+        ],
+        &table,
+    );
+    page.h2("Pictures");
+    pics.show(&mut page, |name| {
+        let what = match name {
+            "budget_within.png" => "share of planes within the goals",
+            "budget_position.png" => "plane position error, p95 and max",
+            "budget_orientation.png" => "plane orientation error, p95 and max",
+            _ => "predicted against actual TRE (below y = 2x: the prediction held)",
+        };
+        format!("{what} ({name})")
+    });
+    pics.finish(&page, BUDGET_HTML)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::run::campaign_plots::tests::synthetic;
+
+    fn row(source: &str, scale: f64) -> BudgetRow {
+        let spread = |v: f64| Spread {
+            mean: 0.5 * v,
+            p95: v,
+            max: 1.5 * v,
+        };
+        BudgetRow {
+            source: source.into(),
+            runs: 3,
+            planes_within_1mm_1deg: 1.0 / scale,
+            planes_within_05mm_05deg: 0.5 / scale,
+            position_mm: spread(0.4 * scale),
+            orientation_deg: spread(0.2 * scale),
+            tre_within_2x: 1.0,
+            detail: synthetic(3, scale),
+        }
+    }
+
+    #[test]
+    fn the_budget_page_shows_every_source_and_every_reference_exists() {
+        let dir = std::env::temp_dir().join(format!("budget-plots-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("budget.json"), "[]").unwrap();
+        let rows = [row("none", 1.0), row("cartilage", 2.0), row("all", 4.0)];
+        let files = write_budget_plots(&dir, &rows).unwrap();
+        let page = dir.join(BUDGET_HTML);
+        assert_eq!(files.last(), Some(&page));
+        let refs = tka_report::html::check_references(&page).unwrap();
+        for name in [
+            "budget.json",
+            "budget_within.png",
+            "budget_position.png",
+            "budget_orientation.png",
+            "budget_tre.png",
+            "none/campaign.html",
+            "cartilage/campaign.html",
+            "all/campaign.html",
+        ] {
+            assert!(refs.iter().any(|r| r == name), "{name} not in {refs:?}");
+        }
+        // Each source's page, with its own plots, all there.
+        let refs = tka_report::html::check_references(&dir.join("all/campaign.html")).unwrap();
+        assert!(refs.iter().any(|r| r == "campaign_tre.png"), "{refs:?}");
+        let html = std::fs::read_to_string(&page).unwrap();
+        assert!(
+            html.contains("25.0%") && html.contains("cartilage"),
+            "{html}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn the_bars_and_the_scatter_carry_each_sources_figures() {
+        let rows = [row("none", 1.0), row("arm", 2.0)];
+        let w = within_bars(&rows);
+        assert_eq!(w.categories, ["none", "arm"]);
+        assert_eq!(w.series[0].1, [100.0, 50.0]);
+        assert_eq!(w.series[1].1, [50.0, 25.0]);
+        let p = spread_bars(&rows, |r| &r.orientation_deg);
+        assert_eq!(p.series[0].1, [0.2, 0.4]);
+        assert_eq!(p.series[1].1, [0.2 * 1.5, 0.4 * 1.5]);
+        // Three runs each; only the femur predicted a TRE in the synthetic runs.
+        let tre = tre_by_source(&rows);
+        assert_eq!(tre.len(), 2);
+        assert_eq!(tre[1].label, "arm");
+        assert_eq!(tre[1].points.len(), 3);
+        let empty = write_budget_plots(
+            &std::env::temp_dir().join(format!("budget-plots-empty-{}", std::process::id())),
+            &[],
+        )
+        .unwrap();
+        assert_eq!(empty.len(), 1);
+        let _ = std::fs::remove_file(&empty[0]);
+    }
+}
