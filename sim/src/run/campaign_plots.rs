@@ -121,69 +121,101 @@ pub fn write_campaign_page(
 ) -> Result<Vec<PathBuf>, Error> {
     let mut pics = Pictures::new(dir)?;
     let runs = r.runs;
-    // No runs: nothing to draw, the page alone says so.
-    if !r.per_run.is_empty() {
-        let one = |label: String, values: Vec<f64>| [Group { label, values }];
-        let worst = |f: fn(&RunLine) -> f64| r.per_run.iter().map(f).collect::<Vec<f64>>();
+    // A run whose registration was refused cuts nothing: its planes are not measured
+    // (`None`), and its worst-plane figures in the JSON are 0. The pictures leave such
+    // planes and runs out and say how many they drew, rather than show them as perfect.
+    let worst = |f: fn(&RunLine) -> &Vec<Option<f64>>| -> Vec<f64> {
+        r.per_run
+            .iter()
+            .filter_map(|l| f(l).iter().flatten().copied().reduce(f64::max))
+            .collect()
+    };
+    let (worst_pos, worst_ori) = (
+        worst(|l| &l.plane_position_error_mm),
+        worst(|l| &l.plane_orientation_error_deg),
+    );
+    let per_plane = |f: fn(&RunLine) -> &Vec<Option<f64>>| -> Vec<Group> {
+        r.planes
+            .iter()
+            .enumerate()
+            .map(|(k, p)| {
+                let values: Vec<f64> = r
+                    .per_run
+                    .iter()
+                    .filter_map(|l| f(l).get(k).copied().flatten())
+                    .collect();
+                Group {
+                    label: format!("{} {} ({} runs)", p.bone, p.name, values.len()),
+                    values,
+                }
+            })
+            .collect()
+    };
+    let (planes_pos, planes_ori) = (
+        per_plane(|l| &l.plane_position_error_mm),
+        per_plane(|l| &l.plane_orientation_error_deg),
+    );
+    let measured = planes_pos.iter().map(|g| g.values.len()).sum::<usize>();
+    let planes = r.planes.len();
+    let one = |label: String, values: Vec<f64>| [Group { label, values }];
+    if !worst_pos.is_empty() {
+        let n = worst_pos.len();
         pics.save(
             "campaign_position.png",
             histogram_stacked(
-                &format!("worst plane position error per run ({runs} runs)"),
+                &format!("worst measured plane per run: position error ({n} of {runs} runs)"),
                 "position error (mm)",
                 "runs",
-                &one(format!("{runs} runs"), worst(|l| l.worst_position_mm)),
+                &one(format!("{n} runs"), worst_pos),
                 40,
                 &goal_lines(GOAL_MM, "mm"),
             ),
         )?;
+    }
+    if !worst_ori.is_empty() {
+        let n = worst_ori.len();
         pics.save(
             "campaign_orientation.png",
             histogram_stacked(
-                &format!("worst plane orientation error per run ({runs} runs)"),
+                &format!("worst measured plane per run: orientation error ({n} of {runs} runs)"),
                 "orientation error (°)",
                 "runs",
-                &one(format!("{runs} runs"), worst(|l| l.worst_orientation_deg)),
+                &one(format!("{n} runs"), worst_ori),
                 40,
                 &goal_lines(GOAL_DEG, "°"),
             ),
         )?;
-        let per_plane = |f: fn(&RunLine) -> &Vec<Option<f64>>| -> Vec<Group> {
-            r.planes
-                .iter()
-                .enumerate()
-                .map(|(k, p)| Group {
-                    label: format!("{} {}", p.bone, p.name),
-                    values: r
-                        .per_run
-                        .iter()
-                        .filter_map(|l| f(l).get(k).copied().flatten())
-                        .collect(),
-                })
-                .collect()
-        };
-        let planes = r.planes.len();
+    }
+    if measured > 0 {
         pics.save(
             "campaign_planes_position.png",
             histogram_stacked(
-                &format!("position error of every plane ({planes} planes × {runs} runs)"),
+                &format!(
+                    "position error of every plane ({measured} of {planes} planes × {runs} runs)"
+                ),
                 "position error (mm)",
                 "planes",
-                &per_plane(|l| &l.plane_position_error_mm),
+                &planes_pos,
                 40,
                 &goal_lines(GOAL_MM, "mm"),
             ),
         )?;
+    }
+    if planes_ori.iter().any(|g| !g.values.is_empty()) {
+        let n = planes_ori.iter().map(|g| g.values.len()).sum::<usize>();
         pics.save(
             "campaign_planes_orientation.png",
             histogram_stacked(
-                &format!("orientation error of every plane ({planes} planes × {runs} runs)"),
+                &format!("orientation error of every plane ({n} of {planes} planes × {runs} runs)"),
                 "orientation error (°)",
                 "planes",
-                &per_plane(|l| &l.plane_orientation_error_deg),
+                &planes_ori,
                 40,
                 &goal_lines(GOAL_DEG, "°"),
             ),
         )?;
+    }
+    if !r.per_run.is_empty() {
         for (k, bone) in r.registration.iter().enumerate() {
             let angles: Vec<f64> = r
                 .per_run
@@ -282,6 +314,15 @@ pub fn write_campaign_page(
          registration predicted it (docs/accuracy.md).",
     );
     page.h2("Pictures");
+    if measured < planes * r.per_run.len() {
+        page.note(&format!(
+            "{} of {} planes were not measured (not cut: the registration refused, the job \
+             stopped, or too little of the plane was cut to fit it); the plane histograms \
+             leave them out, the tables count them as missed.",
+            planes * r.per_run.len() - measured,
+            planes * r.per_run.len()
+        ));
+    }
     pics.show(&mut page, caption);
     pics.finish(&page, "campaign.html")
 }
@@ -331,8 +372,8 @@ fn registration_rows(r: &CampaignReport) -> Vec<Vec<Td>> {
 
 fn caption(name: &str) -> String {
     let what = match name {
-        "campaign_position.png" => "worst plane of each run: position error",
-        "campaign_orientation.png" => "worst plane of each run: orientation error",
+        "campaign_position.png" => "worst measured plane of each run: position error",
+        "campaign_orientation.png" => "worst measured plane of each run: orientation error",
         "campaign_planes_position.png" => "every plane of every run: position error",
         "campaign_planes_orientation.png" => "every plane of every run: orientation error",
         "campaign_tre.png" => "predicted against actual TRE (below y = 2x: the prediction held)",
@@ -457,6 +498,39 @@ pub(crate) mod tests {
         let refs = tka_report::html::check_references(files.last().unwrap()).unwrap();
         assert!(refs.iter().any(|r| r == BASIN_HTML));
         let _ = std::fs::remove_dir_all(&top);
+    }
+
+    #[test]
+    fn unmeasured_planes_are_left_out_of_the_pictures_and_counted_on_the_page() {
+        let dir = temp("campaign-plots-refused");
+        let mut r = synthetic(3, 1.0);
+        for l in &mut r.per_run[1..] {
+            // Refused: nothing cut, the JSON's worst-plane figures 0.
+            l.plane_position_error_mm = vec![None, None];
+            l.plane_orientation_error_deg = vec![None, None];
+            l.worst_position_mm = 0.0;
+        }
+        let files = write_campaign_plots(&dir, &r).unwrap();
+        let html = std::fs::read_to_string(files.last().unwrap()).unwrap();
+        assert!(html.contains("4 of 6 planes were not measured"), "{html}");
+        assert!(html.contains("campaign_planes_position.png"));
+        // Nothing measured at all: no plane picture, the page still written.
+        for l in &mut r.per_run {
+            l.plane_position_error_mm = vec![None, None];
+            l.plane_orientation_error_deg = vec![None, None];
+        }
+        let files = write_campaign_plots(&dir, &r).unwrap();
+        let refs = tka_report::html::check_references(files.last().unwrap()).unwrap();
+        assert!(
+            !refs.iter().any(|f| f.starts_with("campaign_planes_")),
+            "{refs:?}"
+        );
+        assert!(
+            !refs.iter().any(|f| f == "campaign_position.png"),
+            "{refs:?}"
+        );
+        assert!(refs.iter().any(|f| f == "campaign_tre.png"), "{refs:?}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
