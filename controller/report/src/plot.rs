@@ -104,6 +104,8 @@ pub(crate) struct Frame<'t> {
     pub x_fmt: Option<Ticks<'t>>,
     /// Text of the y tick labels and how many (default: the number, about ten).
     pub y_fmt: Option<(Ticks<'t>, usize)>,
+    /// Horizontal grid lines (not for rows of states).
+    pub y_grid: bool,
 }
 
 impl<'t> Frame<'t> {
@@ -118,6 +120,7 @@ impl<'t> Frame<'t> {
             y_label_px: 52,
             x_fmt: None,
             y_fmt: None,
+            y_grid: true,
         }
     }
 
@@ -152,7 +155,10 @@ pub(crate) fn frame<'a, 'b>(area: &'a Area<'b>, f: &Frame<'_>) -> Result<Chart<'
         mesh.x_label_formatter(fmt).disable_x_mesh();
     }
     if let Some((fmt, n)) = f.y_fmt {
-        mesh.y_label_formatter(fmt).y_labels(n).disable_y_mesh();
+        mesh.y_label_formatter(fmt).y_labels(n);
+    }
+    if !f.y_grid {
+        mesh.disable_y_mesh();
     }
     mesh.draw().map_err(&e)?;
     Ok(chart)
@@ -218,6 +224,15 @@ pub(crate) fn quiet_corner(
         2 => SeriesLabelPosition::LowerRight,
         3 => SeriesLabelPosition::LowerLeft,
         _ => SeriesLabelPosition::UpperRight,
+    }
+}
+
+/// Tick labels of a count: whole numbers only.
+pub(crate) fn whole(y: &f64) -> String {
+    if (y - y.round()).abs() < 1e-9 {
+        format!("{y:.0}")
+    } else {
+        String::new()
     }
 }
 
@@ -310,6 +325,7 @@ pub fn histogram_stacked(
             root,
             &Frame {
                 y_label_px: 48,
+                y_fmt: Some((&whole, 10)),
                 ..Frame::new(what, title, x_desc, y_desc)
                     .x(lo, hi)
                     .y(0.0, top)
@@ -505,6 +521,11 @@ mod tests {
         assert!(has(&h, MARKERS[0]) > 100);
         assert!(histogram("e", "x", &[], 10, &[goal()]).is_err());
         assert!(histogram("e", "x", &[f64::NAN], 10, &[]).is_err());
+        // Counts are whole: no "2.5 runs" on the axis.
+        assert_eq!(
+            (whole(&2.0), whole(&2.5), whole(&0.0)),
+            ("2".into(), String::new(), "0".into())
+        );
     }
 
     #[test]

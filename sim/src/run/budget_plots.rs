@@ -23,8 +23,28 @@ use crate::error::Error;
 /// The page's file name in the budget's folder.
 pub const BUDGET_HTML: &str = "budget.html";
 
+/// Planes measured and planes cut or meant to be, over the row's runs.
+fn measured(r: &BudgetRow) -> (usize, usize) {
+    let lines = &r.detail.per_run;
+    let m = lines
+        .iter()
+        .map(|l| l.plane_position_error_mm.iter().flatten().count())
+        .sum();
+    (
+        m,
+        lines.iter().map(|l| l.plane_position_error_mm.len()).sum(),
+    )
+}
+
+/// The sources' names, each with `(measured/planes)` when some of its planes were not
+/// measured (a refused registration cuts nothing).
 fn sources(rows: &[BudgetRow]) -> Vec<String> {
-    rows.iter().map(|r| r.source.clone()).collect()
+    rows.iter()
+        .map(|r| match measured(r) {
+            (m, n) if m < n => format!("{} ({m}/{n})", r.source),
+            _ => r.source.clone(),
+        })
+        .collect()
 }
 
 /// Per source, the share of all planes within 1 mm / 1° and within 0.5 mm / 0.5°, percent.
@@ -48,13 +68,25 @@ pub fn within_bars(rows: &[BudgetRow]) -> Bars {
     }
 }
 
-/// Per source, the p95 and the largest of one plane error.
+/// Per source, the p95 and the largest of one plane error over its measured planes; no bar
+/// for a source none of whose planes was measured (its spread reads 0 in budget.json).
 pub fn spread_bars(rows: &[BudgetRow], of: fn(&BudgetRow) -> &Spread) -> Bars {
+    let pick = |f: fn(&Spread) -> f64| -> Vec<f64> {
+        rows.iter()
+            .map(|r| {
+                if measured(r).0 > 0 {
+                    f(of(r))
+                } else {
+                    f64::NAN
+                }
+            })
+            .collect()
+    };
     Bars {
         categories: sources(rows),
         series: vec![
-            ("p95".into(), rows.iter().map(|r| of(r).p95).collect()),
-            ("max".into(), rows.iter().map(|r| of(r).max).collect()),
+            ("p95".into(), pick(|s| s.p95)),
+            ("max".into(), pick(|s| s.max)),
         ],
     }
 }
@@ -82,7 +114,10 @@ pub fn write_budget_plots(dir: &Path, rows: &[BudgetRow]) -> Result<Vec<PathBuf>
         pics.save(
             "budget_within.png",
             bars(
-                &format!("planes within the goals, per error source ({runs} runs each)"),
+                &format!(
+                    "planes within the goals, per error source ({runs} run{} each)",
+                    if runs == 1 { "" } else { "s" }
+                ),
                 "planes within (%)",
                 &within_bars(rows),
                 &[Marker {
@@ -183,6 +218,12 @@ pub fn write_budget_plots(dir: &Path, rows: &[BudgetRow]) -> Result<Vec<PathBuf>
         &table,
     );
     page.h2("Pictures");
+    page.note(
+        "A source named with (m/n) had only m of its n planes measured (a refused \
+         registration cuts nothing; a plane too little cut cannot be fitted): the shares count \
+         the others as missed, the error bars are over the measured ones, and a source with \
+         none measured has no error bar.",
+    );
     pics.show(&mut page, |name| {
         let what = match name {
             "budget_within.png" => "share of planes within the goals",
@@ -262,7 +303,28 @@ mod tests {
         let p = spread_bars(&rows, |r| &r.orientation_deg);
         assert_eq!(p.series[0].1, [0.2, 0.4]);
         assert_eq!(p.series[1].1, [0.2 * 1.5, 0.4 * 1.5]);
+        // A source whose registrations were all refused: named with its count, no error bar
+        // (its spread of no values reads 0).
+        let mut refused = row("cartilage", 1.0);
+        for l in &mut refused.detail.per_run {
+            l.plane_position_error_mm = vec![None, None];
+        }
+        refused.detail.per_run[0].plane_position_error_mm[1] = Some(0.1);
+        let rows = [row("none", 1.0), refused.clone()];
+        assert_eq!(within_bars(&rows).categories, ["none", "cartilage (1/6)"]);
+        for l in &mut refused.detail.per_run {
+            l.plane_position_error_mm = vec![None, None];
+        }
+        let rows = [row("none", 1.0), refused];
+        let p = spread_bars(&rows, |r| &r.position_mm);
+        assert_eq!(p.categories, ["none", "cartilage (0/6)"]);
+        assert!(
+            p.series
+                .iter()
+                .all(|(_, v)| v[0].is_finite() && v[1].is_nan())
+        );
         // Three runs each; only the femur predicted a TRE in the synthetic runs.
+        let rows = [row("none", 1.0), row("arm", 2.0)];
         let tre = tre_by_source(&rows);
         assert_eq!(tre.len(), 2);
         assert_eq!(tre[1].label, "arm");

@@ -191,7 +191,8 @@ pub fn write_campaign_page(
             "campaign_planes_position.png",
             histogram_stacked(
                 &format!(
-                    "position error of every plane ({measured} of {planes} planes × {runs} runs)"
+                    "every plane's position error: {measured} of {} measured",
+                    planes * runs
                 ),
                 "position error (mm)",
                 "planes",
@@ -206,7 +207,10 @@ pub fn write_campaign_page(
         pics.save(
             "campaign_planes_orientation.png",
             histogram_stacked(
-                &format!("orientation error of every plane ({n} of {planes} planes × {runs} runs)"),
+                &format!(
+                    "every plane's orientation error: {n} of {} measured",
+                    planes * runs
+                ),
                 "orientation error (°)",
                 "planes",
                 &planes_ori,

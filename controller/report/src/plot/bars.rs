@@ -32,7 +32,8 @@ pub fn bars(title: &str, y_desc: &str, data: &Bars, markers: &[Marker]) -> Resul
     let values = || data.series.iter().flat_map(|(_, v)| v.iter().copied());
     let (lo, hi) = span(values().chain(markers.iter().map(|m| m.at)))
         .ok_or_else(|| Error::invalid(what, "no finite values"))?;
-    let (lo, hi) = (lo.min(0.0), hi.max(0.0) * 1.15 + 1e-12);
+    // Headroom above the tallest bar for the legend.
+    let (lo, hi) = (lo.min(0.0), hi.max(0.0) * 1.3 + 1e-12);
     let no_numbers = |_: &f64| String::new();
     let size = (super::SIZE.0, super::SIZE.1 + 20);
     super::picture(what, size, |root| {

@@ -50,6 +50,7 @@ pub fn timeline(title: &str, spans: &[Span], causes: &[(f64, String)]) -> Result
         let f = Frame {
             y_label_px: 130,
             y_fmt: Some((&row_name, rows.len() * 2 + 1)),
+            y_grid: false,
             ..Frame::new(what, title, "time (s)", "").x(x0, x1).y(0.0, n)
         };
         let (x0, x1) = f.x;
