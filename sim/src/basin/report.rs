@@ -283,7 +283,8 @@ pub fn write_page(dir: &Path, summaries: &[MethodSummary]) -> Result<std::path::
     use tka_report::html::{Page, Td};
     let mut page = Page::new("Registration from far starts: the basin experiment");
     page.p(
-        "Success: the registration ends within 1° and 1 mm of the truth. Starts are drawn at          each angle and offset from the true pose (docs/registration.md, \"Far starts\").",
+        "Success: the registration ends within 1° and 1 mm of the truth. Starts are drawn at \
+         each angle and offset from the true pose (docs/registration.md, \"Far starts\").",
     );
     let mut links = Vec::new();
     for (f, text) in [

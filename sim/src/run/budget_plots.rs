@@ -161,7 +161,8 @@ pub fn write_budget_plots(dir: &Path, rows: &[BudgetRow]) -> Result<Vec<PathBuf>
             source_pages.push(format!("{stem}/campaign.html"));
         }
     }
-    let mut page = Page::new(&format!("Error budget, {runs} runs per source"));
+    let plural = if runs == 1 { "" } else { "s" };
+    let mut page = Page::new(&format!("Error budget, {runs} run{plural} per source"));
     page.p(
         "The surgery with no error source (none), each source of the world file alone, and \
          all of them, over the same seeds. Plane errors are over all planes of all runs, \
@@ -180,7 +181,15 @@ pub fn write_budget_plots(dir: &Path, rows: &[BudgetRow]) -> Result<Vec<PathBuf>
     if !links.is_empty() {
         page.links(&links);
     }
-    let s3 = |x: &Spread| Td::Text(format!("{:.3} / {:.3} / {:.3}", x.mean, x.p95, x.max));
+    // A spread of no measured plane reads 0 in budget.json: say so instead.
+    let s3 = |r: &BudgetRow, x: &Spread| match measured(r) {
+        (0, _) => Td::Text("— (no plane measured)".into()),
+        (m, n) if m < n => Td::Text(format!(
+            "{:.3} / {:.3} / {:.3} ({m} of {n} measured)",
+            x.mean, x.p95, x.max
+        )),
+        _ => Td::Text(format!("{:.3} / {:.3} / {:.3}", x.mean, x.p95, x.max)),
+    };
     let table: Vec<Vec<Td>> = rows
         .iter()
         .zip(&source_pages)
@@ -196,8 +205,8 @@ pub fn write_budget_plots(dir: &Path, rows: &[BudgetRow]) -> Result<Vec<PathBuf>
                     r.planes_within_05mm_05deg >= 0.95,
                     format!("{:.1}%", 100.0 * r.planes_within_05mm_05deg),
                 ),
-                s3(&r.position_mm),
-                s3(&r.orientation_deg),
+                s3(r, &r.position_mm),
+                s3(r, &r.orientation_deg),
                 Td::Verdict(
                     r.tre_within_2x >= 1.0,
                     format!("{:.0}%", 100.0 * r.tre_within_2x),

@@ -340,15 +340,35 @@ fn share(v: f64, goal: f64) -> Td {
 }
 
 fn plane_rows(r: &CampaignReport) -> Vec<Vec<Td>> {
+    let runs = r.per_run.len();
     r.planes
         .iter()
-        .map(|p| {
+        .enumerate()
+        .map(|(k, p)| {
+            let m = r
+                .per_run
+                .iter()
+                .filter(|l| {
+                    l.plane_position_error_mm
+                        .get(k)
+                        .is_some_and(Option::is_some)
+                })
+                .count();
+            // Statistics of no measured run read 0 in campaign.json: say so instead.
+            let of = |x: &Stats| match m {
+                0 if runs > 0 => Td::Text("— (not measured)".into()),
+                m if m < runs => Td::Text(format!(
+                    "{:.3} ± {:.3} (max {:.3}; {m} of {runs} runs)",
+                    x.mean, x.sd, x.max
+                )),
+                _ => stats(x),
+            };
             vec![
                 Td::Text(p.bone.clone()),
                 Td::Text(p.name.clone()),
-                stats(&p.position_error_mm),
-                stats(&p.orientation_error_deg),
-                stats(&p.max_overcut_mm),
+                of(&p.position_error_mm),
+                of(&p.orientation_error_deg),
+                of(&p.max_overcut_mm),
                 share(p.within_1mm_1deg, 1.0),
                 share(p.within_0_5mm_0_5deg, 0.95),
             ]
@@ -517,6 +537,7 @@ pub(crate) mod tests {
         let files = write_campaign_plots(&dir, &r).unwrap();
         let html = std::fs::read_to_string(files.last().unwrap()).unwrap();
         assert!(html.contains("4 of 6 planes were not measured"), "{html}");
+        assert!(html.contains("(max 0.400; 1 of 3 runs)"), "{html}");
         assert!(html.contains("campaign_planes_position.png"));
         // Nothing measured at all: no plane picture, the page still written.
         for l in &mut r.per_run {

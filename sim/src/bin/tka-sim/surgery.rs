@@ -240,8 +240,11 @@ pub fn run(a: &Args) -> Result<(), sim::Error> {
     println!("report: {}", path.display());
     println!("report: {}", html.display());
     if !report.passed {
+        // The last line still names the page (README: the quick start ends with it).
         return Err(sim::Error::Setup(format!(
-            "a plane missed the {GOAL_MM} mm / {GOAL_DEG}° goal, or the job did not finish"
+            "a plane missed the {GOAL_MM} mm / {GOAL_DEG}° goal, or the job did not finish: \
+             see {}",
+            html.display()
         )));
     }
     Ok(())
