@@ -125,6 +125,22 @@ fn phi(x: f64) -> f64 {
     0.5 * libm::erfc(-x / std::f64::consts::SQRT_2)
 }
 
+/// The mixture's shares: surface, layer, stray.
+type Shares = (f64, f64, f64);
+
+/// The E-step at residual `r`: the surface's and the layer's responsibilities and the mixture's
+/// density there.
+fn responsibilities(r: f64, sigma: f64, (s, l, x): Shares, e: &Envelope) -> (f64, f64, f64) {
+    let (fs, fl, fx) = densities(r, sigma, e);
+    let (ps, pl, px) = (s * fs, l * fl, x * fx);
+    let total = ps + pl + px;
+    if total > 0.0 {
+        (ps / total, pl / total, total)
+    } else {
+        (0.0, 0.0, 0.0)
+    }
+}
+
 /// Per-point densities of the three components at residual `r`.
 fn densities(r: f64, sigma: f64, e: &Envelope) -> (f64, f64, f64) {
     let z = r / sigma;
@@ -202,14 +218,8 @@ fn em(
         // E-step.
         let (mut sum_s, mut sum_l, mut sum_x) = (0.0, 0.0, 0.0);
         for (w, &r) in weights.iter_mut().zip(&residuals) {
-            let (fs, fl, fx) = densities(r, sigma, e);
-            let (ps, pl, px) = (share_surface * fs, share_layer * fl, share_stray * fx);
-            let total = ps + pl + px;
-            let (gs, gl) = if total > 0.0 {
-                (ps / total, pl / total)
-            } else {
-                (0.0, 0.0)
-            };
+            let (gs, gl, _) =
+                responsibilities(r, sigma, (share_surface, share_layer, share_stray), e);
             *w = gs;
             sum_s += gs;
             sum_l += gl;
@@ -266,10 +276,9 @@ fn em(
     // Final weights and likelihood at the final pose.
     let mut log_likelihood = 0.0;
     for (w, &r) in weights.iter_mut().zip(&residuals) {
-        let (fs, fl, fx) = densities(r, sigma, e);
-        let (ps, pl, px) = (share_surface * fs, share_layer * fl, share_stray * fx);
-        let total = ps + pl + px;
-        *w = if total > 0.0 { ps / total } else { 0.0 };
+        let (gs, _, total) =
+            responsibilities(r, sigma, (share_surface, share_layer, share_stray), e);
+        *w = gs;
         // A point no component explains (far inside) counts as a stray would.
         log_likelihood += total.max(share_stray / (2.0 * e.stray_range)).ln();
     }

@@ -15,7 +15,7 @@ use tka_report::plot::{Bars, Marker, Series, bars};
 use super::budget::{BudgetRow, Spread};
 use super::campaign::{TIGHT_DEG, TIGHT_MM};
 use super::campaign_plots::{
-    BASIN_HTML, Pictures, goal_lines, tre_points, tre_scatter, write_campaign_page,
+    Pictures, goal_lines, link_report_and_basin, tre_points, tre_scatter, write_campaign_page,
 };
 use super::surgery::{GOAL_DEG, GOAL_MM};
 use crate::error::Error;
@@ -168,19 +168,7 @@ pub fn write_budget_plots(dir: &Path, rows: &[BudgetRow]) -> Result<Vec<PathBuf>
          all of them, over the same seeds. Plane errors are over all planes of all runs, \
          measured on the true bone against the plan (docs/accuracy.md, \"The error budget\").",
     );
-    let mut links = Vec::new();
-    if dir.join("budget.json").is_file() {
-        links.push(("budget.json".to_owned(), "budget.json".to_owned()));
-    }
-    if dir.join(BASIN_HTML).is_file() {
-        links.push((
-            BASIN_HTML.into(),
-            "the registration's success rate against the start angle (basin)".into(),
-        ));
-    }
-    if !links.is_empty() {
-        page.links(&links);
-    }
+    link_report_and_basin(&mut page, dir, "budget.json");
     // A spread of no measured plane reads 0 in budget.json: say so instead.
     let s3 = |r: &BudgetRow, x: &Spread| match measured(r) {
         (0, _) => Td::Text("— (no plane measured)".into()),

@@ -21,6 +21,23 @@ use crate::error::Error;
 /// their default places (`out/campaign`, `out/budget`, `out/basin`); linked when it exists.
 pub const BASIN_HTML: &str = "../basin/basin.html";
 
+/// Links `report` (the page's JSON) and the basin page, those of them that exist in `dir`.
+pub(crate) fn link_report_and_basin(page: &mut Page, dir: &Path, report: &str) {
+    let mut links = Vec::new();
+    if dir.join(report).is_file() {
+        links.push((report.to_owned(), report.to_owned()));
+    }
+    if dir.join(BASIN_HTML).is_file() {
+        links.push((
+            BASIN_HTML.into(),
+            "the registration's success rate against the start angle (basin)".into(),
+        ));
+    }
+    if !links.is_empty() {
+        page.links(&links);
+    }
+}
+
 /// PNG files written into one folder, in order.
 #[derive(Debug)]
 pub struct Pictures {
@@ -272,19 +289,7 @@ pub fn write_campaign_page(
             100.0 * r.cuts_within_1mm
         ),
     );
-    let mut links = Vec::new();
-    if dir.join("campaign.json").is_file() {
-        links.push(("campaign.json".to_owned(), "campaign.json".to_owned()));
-    }
-    if dir.join(BASIN_HTML).is_file() {
-        links.push((
-            BASIN_HTML.into(),
-            "the registration's success rate against the start angle (basin)".into(),
-        ));
-    }
-    if !links.is_empty() {
-        page.links(&links);
-    }
+    link_report_and_basin(&mut page, dir, "campaign.json");
     page.h2("Planes");
     page.table(
         &[
