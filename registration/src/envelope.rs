@@ -43,6 +43,11 @@ pub struct Envelope {
     /// Largest plausible share of points on a layer (cartilage covers the articular surfaces,
     /// not the whole bone): beyond it the stage's estimate is not taken.
     pub max_layer_share: f64,
+    /// Widest surface σ under which a layer can be told from the surface (its points sit
+    /// 0.5–2 mm off: about four σ), metres; beyond it the stage's estimate is not taken.
+    pub max_sigma: f64,
+    /// Layer share from which the stage counts a layer as seen.
+    pub min_layer_share: f64,
     /// σ the fit starts from, metres (about the digitizer's noise along the normal).
     pub sigma_start: f64,
     /// Iterations σ is held at `sigma_start` before it is estimated.
@@ -60,10 +65,12 @@ impl Default for Envelope {
             stray_range: 10e-3,
             sigma_floor: 0.05e-3,
             max_layer_share: 0.6,
+            max_sigma: 0.3e-3,
+            min_layer_share: 0.1,
             sigma_start: 0.15e-3,
             hold_sigma: 15,
             max_iterations: 60,
-            tolerance: 1e-7,
+            tolerance: 1e-6,
         }
     }
 }

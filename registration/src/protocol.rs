@@ -28,6 +28,11 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, UnitSphere};
 use std::time::Instant;
 
+/// A search minimum this close to where least squares ended is the answer's own (the outlier
+/// pass moves the estimate by tenths of a degree): radians, and metres at the data centroid.
+const SAME_MINIMUM_ANGLE: f64 = 0.5 * std::f64::consts::PI / 180.0;
+const SAME_MINIMUM_DISTANCE: f64 = 0.5e-3;
+
 /// Fewest data points the protocol registers (the diagnostics need more than 6).
 pub const MIN_DATA_POINTS: usize = 8;
 
@@ -195,6 +200,9 @@ pub struct EnvelopeSummary {
     /// Whether its estimate was taken (false: it moved farther than a layer can explain, and
     /// the least-squares estimate was kept; the verdict refuses such a registration).
     pub applied: bool,
+    /// Whether it found points on a layer (a share of at least
+    /// [`Envelope::min_layer_share`]): least squares is then biased by them.
+    pub layer_seen: bool,
     /// The surface component's σ, mm.
     pub sigma_mm: f64,
     /// Estimated share of the inliers on a layer.
@@ -420,6 +428,14 @@ pub fn register(
         let t0 = Instant::now();
         let index: Vec<usize> = (0..data.len()).filter(|&i| mask[i]).collect();
         let inliers = select(data, &mask);
+        // The surface component is at least as wide as the model's declared error: started
+        // tighter, the fit chases the lower envelope of the model's own error field.
+        let e = &Envelope {
+            sigma_start: opts
+                .model_error
+                .map_or(e.sigma_start, |m| e.sigma_start.hypot(m.rms)),
+            ..*e
+        };
         let fit = crate::envelope::fit(
             surface,
             &inliers,
@@ -433,14 +449,21 @@ pub fn register(
         // A layer up to L thick biases least squares by less than L at the centroid and by
         // less than L over the data's radius in rotation; a larger move is not a layer's
         // correction but the EM wandering off (from a wrong minimum, typically): keep least
-        // squares and say so (the verdict refuses it). So too when most points would be on a
-        // layer: cartilage covers the articular surfaces, not the bone.
+        // squares and say so (the verdict refuses it when it saw a layer). So too when most
+        // points would be on a layer (cartilage covers the articular surfaces, not the bone),
+        // and when the surface's σ is too wide to tell the layer from it (a CT model error:
+        // the fit then chases the lower envelope of the model's own error field, measured
+        // 1.7° → 3.6° on the budget's `all` seed 3).
         let radius = crate::geometry::rms_radius(&inliers);
         let plausible = |fit: &crate::envelope::EnvelopeFit, from: &Isometry3<f64>| {
             let (a, d) = transform_difference(&fit.model_from_data, from, &c);
-            d <= e.layer_max && a * radius <= e.layer_max && fit.layer_share <= e.max_layer_share
+            d <= e.layer_max
+                && a * radius <= e.layer_max
+                && fit.layer_share <= e.max_layer_share
+                && fit.sigma <= e.max_sigma
         };
-        let applied = plausible(&fit, &best.model_from_data);
+        let before_envelope = best.model_from_data;
+        let applied = plausible(&fit, &before_envelope);
         if applied {
             lifted = fit.lifted().into_iter().map(|i| index[i]).collect();
             // Never more than the diagnostics can spare.
@@ -456,7 +479,15 @@ pub fn register(
             // layer model too, each refitted from where it was (where the refit is plausible),
             // by the layer model's score ([`crate::envelope::EnvelopeFit::score`]) — so the
             // verdict compares rivals with the answer under the model the answer was fitted by.
+            // A minimum where least squares ended (the one the envelope started from) refits to
+            // the answer: it takes the answer's pose and score without the work.
             for m in &mut minima {
+                let (a, d) = transform_difference(&m.model_from_data, &before_envelope, &c);
+                if a <= SAME_MINIMUM_ANGLE && d <= SAME_MINIMUM_DISTANCE {
+                    m.model_from_data = fit.model_from_data;
+                    m.score = fit.score;
+                    continue;
+                }
                 let f = crate::envelope::fit(
                     surface,
                     &inliers,
@@ -490,6 +521,7 @@ pub fn register(
         iterations += fit.iterations;
         envelope = Some(EnvelopeSummary {
             applied,
+            layer_seen: fit.layer_share >= e.min_layer_share,
             sigma_mm: fit.sigma * 1e3,
             layer_share: fit.layer_share,
             iterations: fit.iterations,

@@ -4,8 +4,9 @@
 //! `validity.evidence`.
 //!
 //! - **Finite, constrained**: every figure finite and no free direction (the covariance exists).
-//! - **Layer fit**: the envelope stage ([`crate::envelope`]), when it ran, found the bone under
-//!   the points within what a layer can explain.
+//! - **Layer fit**: when the envelope stage ([`crate::envelope`]) saw points on a layer, it
+//!   found the bone under them within what a layer can explain (else least squares is biased
+//!   by an amount nobody knows).
 //! - **Residual**: RMS over the inliers at most `max_rms` (1 mm).
 //! - **Check points** (`--check-points`): every verification point within
 //!   `check_point_tolerance` (1 mm) of the model surface.
@@ -161,10 +162,14 @@ pub fn judge(reg: &Registration, check_points: Option<&[f64]>, c: &Criteria) -> 
     }
     if let Some(e) = &reg.envelope
         && !e.applied
+        && e.layer_seen
     {
         reasons.push(format!(
-            "invalid: the bone under the points was not found: the layer fit moved {:.1}° / {:.1} mm from least squares",
-            e.moved_deg, e.moved_mm
+            "invalid: points lie on a layer ({:.0}%) but the bone under them was not found (σ {:.2} mm; the layer fit moved {:.1}° / {:.1} mm from least squares): least squares is biased by them",
+            e.layer_share * 100.0,
+            e.sigma_mm,
+            e.moved_deg,
+            e.moved_mm
         ));
     }
     if !(reg.rms <= c.max_rms) {

@@ -61,17 +61,22 @@ fn the_bone_under_a_cartilage_layer_is_found_and_least_squares_misses_it() {
     for seed in 0..3 {
         let (data, truth, start) = case(&surface, 40 + seed);
         let init = Init::Transform(start);
+        // The model is the bone here: declared so (a declared CT error widens the surface σ).
+        let opts = Options {
+            model_error: None,
+            ..Options::default()
+        };
         let ls = register(
             &surface,
             &data,
             &init,
             &Options {
                 envelope: None,
-                ..Options::default()
+                ..opts.clone()
             },
         )
         .unwrap();
-        let env = register(&surface, &data, &init, &Options::default()).unwrap();
+        let env = register(&surface, &data, &init, &opts).unwrap();
         let err = |r: &registration::protocol::Registration| {
             let e = error_transform(&r.model_from_data, &truth, &at);
             (e.angle.to_degrees(), e.position_error() * 1e3)
