@@ -257,7 +257,12 @@ impl VoxelBone {
     }
 
     /// The swept ball's box misses this bone.
-    fn misses(&self, a_robot: &Point3<f64>, b_robot: &Point3<f64>, radius_m: f64) -> bool {
+    pub(crate) fn misses(
+        &self,
+        a_robot: &Point3<f64>,
+        b_robot: &Point3<f64>,
+        radius_m: f64,
+    ) -> bool {
         let r = Vector3::repeat(radius_m);
         let lo = a_robot.coords.inf(&b_robot.coords) - r;
         let hi = a_robot.coords.sup(&b_robot.coords) + r;

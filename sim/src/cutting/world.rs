@@ -16,6 +16,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use safety::Wrench;
 
 use super::bone::{Cutter, VoxelBone};
+use super::motion::{CUTTING_RATE_M3_S, MotionScript, MotionState, RAPID_SPEED_M_S};
 
 /// A slow or resting burr still catches up this often, so the removal rate falls to zero.
 const CARVE_AT_LEAST_NS: u64 = 10_000_000;
@@ -93,6 +94,8 @@ pub struct World {
     hand_constant_robot: Wrench,
     removed_m3: f64,
     steps: u64,
+    /// The bones' motion (slips, creep, fixation compliance), when scripted.
+    motion: Option<MotionState>,
 }
 
 impl World {
@@ -128,6 +131,7 @@ impl World {
             hand_constant_robot: Wrench::zero(),
             removed_m3: 0.0,
             steps: 0,
+            motion: None,
         }
     }
 
@@ -135,6 +139,83 @@ impl World {
     pub fn add_bone(&mut self, bone: VoxelBone) -> usize {
         self.bones.push(bone);
         self.bones.len() - 1
+    }
+
+    /// Makes the bones move as `script` says (see [`crate::cutting::motion`]), from the poses
+    /// they have now. Set up before a run (allocates); replaces any earlier script.
+    pub fn set_bone_motion(&mut self, script: &MotionScript) {
+        let bones: Vec<(&str, Isometry3<f64>)> = self
+            .bones
+            .iter()
+            .map(|b| (b.name(), *b.robot_from_ct()))
+            .collect();
+        self.motion = Some(MotionState::new(script, &bones));
+    }
+
+    /// The displacement of bone `index` from the pose it had when the motion was set up
+    /// (robot frame: its pose is `D · robot_from_ct₀`); identity without a script.
+    pub fn bone_displacement(&self, index: usize) -> Isometry3<f64> {
+        match &self.motion {
+            Some(m) => match (self.bones.get(index), m.base.get(index)) {
+                (Some(b), Some(base)) => b.robot_from_ct() * base.inverse(),
+                _ => Isometry3::identity(),
+            },
+            None => Isometry3::identity(),
+        }
+    }
+
+    /// The scripted monitor faults on bone `index` at `now_ns`: a dropout, and the false
+    /// displacement of a noise spike (robot frame, m).
+    pub fn monitor_faults(&self, index: usize, now_ns: u64) -> (bool, Vector3<f64>) {
+        match &self.motion {
+            Some(m) => m.monitor_faults(index, now_ns),
+            None => (false, Vector3::zeros()),
+        }
+    }
+
+    /// The scripted events that started so far, with their start times (ns).
+    pub fn motion_events_started(&self) -> Vec<(super::motion::MotionEvent, u64)> {
+        match &self.motion {
+            Some(m) => m.started().map(|(e, t)| (e.clone(), t)).collect(),
+            None => Vec::new(),
+        }
+    }
+
+    /// Moves the bones to their scripted poses at `now_ns`; true when one moved. The triggers
+    /// see the world as the last step left it. Allocation-free.
+    fn move_bones(&mut self, now_ns: u64, dt_s: f64, burr: &Point3<f64>) -> bool {
+        let Some(m) = self.motion.as_mut() else {
+            return false;
+        };
+        let cutting = self.spindle_on && self.removal_rate_m3_s > CUTTING_RATE_M3_S;
+        let rapid = !self.spindle_on && self.velocity_robot_m_s.norm() > RAPID_SPEED_M_S;
+        m.trigger(now_ns, cutting, rapid);
+        // The fixation gives under the force the burr applies to the bone it is in.
+        let f = &self.force;
+        let mut on_burr = self.removal_rate_m3_s
+            * (-f.feed_n_s_per_m3 * self.feed_robot + f.normal_n_s_per_m3 * self.away_robot);
+        if let Some(c) = self.contact {
+            on_burr += f.contact_stiffness_n_per_m * c.penetration_m * c.normal_robot;
+        }
+        let reach = self.cutter.reach_m();
+        let mut moved = false;
+        for (i, bone) in self.bones.iter_mut().enumerate() {
+            let near = !bone.misses(burr, burr, reach);
+            let force = if near { -on_burr } else { Vector3::zeros() };
+            m.yield_to(i, &force, dt_s);
+            let Some(base) = m.base.get(i).copied() else {
+                continue;
+            };
+            let pose = m.displacement(i, now_ns) * base;
+            let was = bone.robot_from_ct();
+            if (pose.translation.vector - was.translation.vector).norm() > 1e-9
+                || pose.rotation.angle_to(&was.rotation) > 1e-9
+            {
+                bone.set_robot_from_ct(pose);
+                moved = true;
+            }
+        }
+        moved
     }
 
     /// Wraps the world for the arm and the sensor to share.
@@ -324,6 +405,8 @@ impl World {
         if step.norm() > 1e-9 {
             self.feed_robot = step.normalize();
         }
+        // The bones move first: the burr meets them where they are now.
+        let moved = self.move_bones(now_ns, dt_s, &b);
         let cutter = self.cutter;
         let pose_b = *robot_from_tool;
         self.contact = None;
@@ -344,6 +427,7 @@ impl World {
         let mut removed = 0.0;
         let since_ns = now_ns.saturating_sub(self.carved_at_ns);
         if fresh
+            || moved
             || cutter.displacement_m(&from, &pose_b) >= 0.25 * voxel_m
             || since_ns >= CARVE_AT_LEAST_NS
         {
@@ -383,8 +467,10 @@ impl World {
             // Before the next step would take the gap past the spacing, so that one ball
             // per record suffices.
             Some(p)
-                if cutter.displacement_m(&p, &pose_b) + cutter.displacement_m(&prev, &pose_b)
-                    > max_gap =>
+                if moved
+                    || cutter.displacement_m(&p, &pose_b)
+                        + cutter.displacement_m(&prev, &pose_b)
+                        > max_gap =>
             {
                 for bone in &mut self.bones {
                     bone.record_sweep(&p, &pose_b, &cutter, false);
@@ -422,7 +508,7 @@ impl World {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cutting::{BoneParams, Bounds};
+    use crate::cutting::{BoneParams, Bounds, MotionScript};
     use nalgebra::Translation3;
 
     fn slab_world() -> World {
@@ -490,6 +576,46 @@ mod tests {
         w.move_tool(2_000_000, &at(0.5, 0.0, 20e-3));
         assert!(w.contact().is_none());
         assert_eq!(w.bone_force_robot_n(), Vector3::zeros());
+    }
+
+    /// Feeds the burr along +y through the slab's top 1 mm for 2 s at 20 mm/s and returns the
+    /// volume removed, m³.
+    fn cut_slab(w: &mut World) -> f64 {
+        let z = 10.25e-3 + 2e-3;
+        let mut t = 0u64;
+        for s in 0..2000 {
+            let y = -20e-3 + 0.02 * f64::from(s) * 1e-3;
+            w.move_tool(t, &at(0.5, y, z));
+            t += 1_000_000;
+        }
+        w.flush_records();
+        w.removed_m3()
+    }
+
+    #[test]
+    fn the_burr_cuts_the_moved_bone() {
+        let still = cut_slab(&mut slab_world());
+        // Half way along, the slab slips 0.5 mm up into the burr.
+        let mut w = slab_world();
+        w.set_bone_motion(
+            &MotionScript::parse(
+                "[[event]]\nkind = \"slip\"\nbone = \"slab\"\nat_s = 1.0\n\
+                 translation_mm = [0, 0, 0.5]\nduration_ms = 2\n",
+            )
+            .unwrap(),
+        );
+        let slipped = cut_slab(&mut w);
+        assert!((w.bone_displacement(0).translation.vector.z - 0.5e-3).abs() < 1e-12);
+        assert_eq!(w.motion_events_started().len(), 1);
+        // Half the path 0.5 mm deeper: a 1 mm cut of a 3 mm ball becomes 1.5 mm.
+        let extra = (slipped - still) / still;
+        assert!(extra > 0.2 && extra < 0.5, "{still} → {slipped}");
+        // A compliant fixation yields to the cutting force: a shallower cut.
+        let mut w = slab_world();
+        w.set_bone_motion(&MotionScript::parse("[fixation]\nstiffness_n_per_mm = 5\n").unwrap());
+        let yielding = cut_slab(&mut w);
+        assert!(yielding < 0.97 * still, "{still} → {yielding}");
+        assert!(w.bone_displacement(0).translation.vector.z < -0.05e-3);
     }
 
     #[test]
