@@ -117,6 +117,7 @@ impl Milling {
                 robot: &mut self.robot,
                 ft: &mut self.ft,
                 registrations: &mut self.regs,
+                bone_monitor: &mut controller::hw::NoBoneMonitor,
             };
             self.ctl.step(self.now, 1e-3, 0, &mut io)
         };

@@ -1,11 +1,13 @@
-//! The hardware seen by the control loop: a clock, the arm's joint servos and the wrist
-//! force/torque sensor. Small traits, so that the simulator, in-memory fakes and the serial
+//! The hardware seen by the control loop: a clock, the arm's joint servos, the wrist
+//! force/torque sensor and the bone-motion monitor. Small traits, so that the simulator, in-memory fakes and the serial
 //! drivers are interchangeable implementations.
 //!
 //! Every method is called from the real-time loop: implementations must not allocate, block
 //! or panic. Errors are `Copy` and carry no strings.
 
 use core::fmt::{Debug, Display};
+
+use nalgebra::Isometry3;
 
 pub use safety::{DriveState, GatedCommand, Joints, Wrench};
 
@@ -107,4 +109,62 @@ pub trait ForceSensor {
     /// Re-zeroes the sensor at the present load (ATI `SB`). Not for the loop: at start-up and
     /// when entering jog, with the tool free.
     fn tare(&mut self) -> Result<(), Self::Error>;
+}
+
+/// A sample of the bone-motion monitor: the pose of the reference fixed to one bone (an optical
+/// marker array read by a tracker, or a mechanical linkage), in the robot frame. The loop
+/// compares it with the sample it held when the bone's registration arrived
+/// (docs/bone-motion.md).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoneReferenceSample {
+    /// Which bone (0 femur, 1 tibia).
+    pub bone: u8,
+    /// The reference's pose, robot frame (m).
+    pub robot_from_reference: Isometry3<f64>,
+    /// When it was received, on the loop's clock, ns.
+    pub stamp_ns: u64,
+    /// The monitor's own sample counter (wraps).
+    pub seq: u32,
+}
+
+/// The bone-motion monitor: the bones' references at ≥ 100 Hz.
+pub trait BoneMonitor {
+    /// Link or device error. `Copy`, string-free.
+    type Error: Copy + Debug + Display + ErrorCode;
+    /// A monitor watches bone `bone` (0 femur, 1 tibia).
+    fn fitted(&self, bone: u8) -> bool;
+    /// The next sample received since the last call (oldest first), or `None` when none is
+    /// waiting. The loop calls it until `None`, a few times per cycle at most.
+    fn read(&mut self, now_ns: u64) -> Result<Option<BoneReferenceSample>, Self::Error>;
+}
+
+/// No bone-motion monitor: watches no bone, reads nothing (a rig without one; the gate then
+/// checks bone motion only where `safety::BoneMotionLimits::required` says so).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NoBoneMonitor;
+
+/// [`NoBoneMonitor`] has no errors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NoMonitorError {}
+
+impl Display for NoMonitorError {
+    fn fmt(&self, _: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match *self {}
+    }
+}
+
+impl ErrorCode for NoMonitorError {
+    fn code(&self) -> &'static str {
+        match *self {}
+    }
+}
+
+impl BoneMonitor for NoBoneMonitor {
+    type Error = NoMonitorError;
+    fn fitted(&self, _: u8) -> bool {
+        false
+    }
+    fn read(&mut self, _: u64) -> Result<Option<BoneReferenceSample>, NoMonitorError> {
+        Ok(None)
+    }
 }

@@ -29,6 +29,7 @@ fn run_on(
         robot: &mut rig.arm,
         ft: &mut rig.ft,
         registrations: &mut rig.regs,
+        bone_monitor: &mut controller::hw::NoBoneMonitor,
     };
     run_loop(&mut rig.ctl, clock, &mut io, limits, hooks)
 }

@@ -43,6 +43,7 @@ fn run<F: FnMut(&mut Controller, &mut EmulatedArm, u64, &StepReport) -> bool>(
         robot: &mut rig.arm,
         ft: &mut rig.ft,
         registrations: &mut rig.regs,
+        bone_monitor: &mut controller::hw::NoBoneMonitor,
     };
     let limits = LoopLimits {
         duration_ns: Some(seconds * 1_000_000_000),

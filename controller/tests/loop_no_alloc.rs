@@ -129,6 +129,7 @@ fn no_allocation_and_no_free_per_cycle() {
         robot: &mut rig.arm,
         ft: &mut rig.ft,
         registrations: &mut rig.regs,
+        bone_monitor: &mut controller::hw::NoBoneMonitor,
     };
     // Boot and start (allocation allowed: set-up).
     struct Start;

@@ -30,6 +30,7 @@ fn run_on<F: FnMut(&mut Controller, u64, &StepReport) -> bool>(
         robot: &mut rig.arm,
         ft: &mut rig.ft,
         registrations: &mut rig.regs,
+        bone_monitor: &mut controller::hw::NoBoneMonitor,
     };
     run_loop(&mut rig.ctl, clock, &mut io, limits, &mut Script { f })
 }
@@ -319,6 +320,7 @@ fn with_hardware_inputs_software_may_press_the_estop_but_not_release_it_nor_enab
             robot: &mut robot,
             ft: &mut rig.ft,
             registrations: &mut rig.regs,
+            bone_monitor: &mut controller::hw::NoBoneMonitor,
         };
         run_loop(&mut rig.ctl, &mut clock, &mut io, for_s(20.0), &mut script);
     }
@@ -400,6 +402,7 @@ fn with_hardware_inputs_software_may_press_the_estop_but_not_release_it_nor_enab
             robot: &mut robot,
             ft: &mut rig.ft,
             registrations: &mut rig.regs,
+            bone_monitor: &mut controller::hw::NoBoneMonitor,
         };
         run_loop(&mut rig.ctl, &mut clock, &mut io, for_s(12.0), &mut script);
         assert_eq!(first_stop, Some((Outcome::Stop(cat), Some(reason))));

@@ -137,6 +137,20 @@ pub struct MeasuredLimits {
     pub velocity_margin_rad_s: f64,
 }
 
+/// The bone-motion monitor's limits (docs/bone-motion.md derives them).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoneMotionLimits {
+    /// Largest displacement of the bone since its registration, at the burr (the last released
+    /// and the measured burr centre) and at the bone's reference, m. Default 0.3 mm.
+    pub max_displacement_m: f64,
+    /// Age of the monitor's reading beyond which motion stops, cycles (default 25: 25 ms at
+    /// 1 kHz, two periods of a 100 Hz monitor and its 5 ms latency).
+    pub max_age_cycles: u32,
+    /// Motion that needs a registration stops when no monitor watches the bone. Off by
+    /// default (a rig without a monitor); a deployment with one sets it.
+    pub required: bool,
+}
+
 /// Everything the gate checks against. See the module documentation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GateConfig {
@@ -173,6 +187,8 @@ pub struct GateConfig {
     pub timing: Timing,
     /// Stop behaviour.
     pub stop: StopConfig,
+    /// The bone-motion monitor's limits.
+    pub bone_motion: BoneMotionLimits,
 }
 
 fn deg(v: [f64; JOINTS]) -> Joints {
@@ -249,6 +265,11 @@ impl Default for GateConfig {
             stop: StopConfig {
                 estop_category: StopCategory::Cat0,
                 max_controlled_stop_s: 0.5,
+            },
+            bone_motion: BoneMotionLimits {
+                max_displacement_m: 0.0003,
+                max_age_cycles: 25,
+                required: false,
             },
         }
     }
@@ -361,6 +382,18 @@ impl GateConfig {
             self.stop.max_controlled_stop_s >= self.worst_stop_time_s(),
             "stop.max_controlled_stop_s",
             "is shorter than a stop from the velocity limits takes",
+        )?;
+        let b = &self.bone_motion;
+        positive(b.max_displacement_m, "bone_motion.max_displacement_m")?;
+        need(
+            b.max_displacement_m <= 0.005,
+            "bone_motion.max_displacement_m",
+            "must be <= 5 mm",
+        )?;
+        need(
+            b.max_age_cycles >= 1,
+            "bone_motion.max_age_cycles",
+            "must be >= 1",
         )?;
         Ok(())
     }
@@ -508,7 +541,7 @@ mod tests {
     #[test]
     fn each_bad_value_names_its_field() {
         type Spoiler = fn(&mut GateConfig);
-        let cases: [(&str, Spoiler); 20] = [
+        let cases: [(&str, Spoiler); 23] = [
             ("measured.tracking_error_m", |c| {
                 c.measured.tracking_error_m = 0.0
             }),
@@ -552,6 +585,15 @@ mod tests {
             }),
             ("stop.max_controlled_stop_s", |c| {
                 c.stop.max_controlled_stop_s = 0.1
+            }),
+            ("bone_motion.max_displacement_m", |c| {
+                c.bone_motion.max_displacement_m = 0.0
+            }),
+            ("bone_motion.max_displacement_m", |c| {
+                c.bone_motion.max_displacement_m = 0.01
+            }),
+            ("bone_motion.max_age_cycles", |c| {
+                c.bone_motion.max_age_cycles = 0
             }),
         ];
         for (field, spoil) in cases {

@@ -1,6 +1,6 @@
 //! What the loop hands the gate each cycle: one plain `Copy` struct.
 
-use nalgebra::Matrix4;
+use nalgebra::{Isometry3, Matrix4};
 
 use crate::constraint::CutConstraint;
 use crate::types::{Joints, Wrench};
@@ -142,6 +142,58 @@ impl RegistrationStatus {
     }
 }
 
+/// The bone-motion monitor's newest reading of one bone, as the loop holds it: how far the
+/// bone moved since it was registered (a reference fixed to the bone, read by a tracker or a
+/// mechanical linkage, zeroed when its registration was taken into use). The gate decides
+/// whether the bone is where the registration says (docs/bone-motion.md).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoneMotionStatus {
+    /// A monitor watches this bone. When false the gate checks nothing of it, unless
+    /// [`crate::BoneMotionLimits::required`].
+    pub fitted: bool,
+    /// Cycles since the monitor's last sample (`u32::MAX`: none yet, or the monitor is lost).
+    pub age_cycles: u32,
+    /// The bone's displacement since it was registered, robot frame: a point of the bone that
+    /// was at `p` is now at `moved_from_registered * p`.
+    pub moved_from_registered: Isometry3<f64>,
+}
+
+impl BoneMotionStatus {
+    /// No monitor on this bone.
+    pub fn not_fitted() -> BoneMotionStatus {
+        BoneMotionStatus {
+            fitted: false,
+            age_cycles: u32::MAX,
+            moved_from_registered: Isometry3::identity(),
+        }
+    }
+
+    /// A fitted monitor's fresh reading of a bone that did not move.
+    pub fn still() -> BoneMotionStatus {
+        BoneMotionStatus {
+            fitted: true,
+            age_cycles: 0,
+            moved_from_registered: Isometry3::identity(),
+        }
+    }
+
+    /// True when every number is finite.
+    pub fn is_finite(&self) -> bool {
+        self.moved_from_registered
+            .translation
+            .vector
+            .iter()
+            .chain(self.moved_from_registered.rotation.coords.iter())
+            .all(|v| v.is_finite())
+    }
+
+    /// How far the bone point at `p_robot` moved, m.
+    pub fn displacement_at_m(&self, p_robot: &nalgebra::Vector3<f64>) -> f64 {
+        let p = nalgebra::Point3::from(*p_robot);
+        (self.moved_from_registered * p - p).norm()
+    }
+}
+
 /// Everything the gate needs for one decision, filled by the loop each cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GateInput<'a> {
@@ -175,6 +227,10 @@ pub struct GateInput<'a> {
     /// planned cuts excepted (`None`: no bone known). The burr is kept out of them in every
     /// motion context.
     pub bone_volumes: [Option<&'a BoneVolume>; MAX_BONES],
+    /// The bone-motion monitor's reading per bone (index as [`RegistrationStatus::bone`]);
+    /// the gate checks the one of the registration's bone in the contexts that need a
+    /// registration ([`BoneMotionStatus::not_fitted()`] where no monitor watches it).
+    pub bone_motion: [BoneMotionStatus; MAX_BONES],
     /// Control-loop overruns in a row, up to and including the last cycle.
     pub overrun_streak: u32,
     /// The enabling device is held (in its middle position).

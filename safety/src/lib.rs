@@ -45,6 +45,7 @@
 //!     wrench_age_cycles: 0,
 //!     registration: RegistrationStatus::absent(),
 //!     bone_volumes: [None; MAX_BONES],
+//!     bone_motion: [BoneMotionStatus::not_fitted(); MAX_BONES],
 //!     overrun_streak: 0,
 //!     enabling_held: false,
 //!     estop_pressed: false,
@@ -103,15 +104,16 @@ pub mod wrench;
 
 pub use command::{DriveState, GatedCommand};
 pub use config::{
-    ForceLimits, Freshness, GateConfig, HAND_GUIDING_MAX_SPEED_M_S, JointLimits, MAX_KEEP_OUT,
-    MAX_TRACKING_WINDOW, MeasuredLimits, RegistrationLimits, StopConfig, TcpSpeedLimits, Timing,
+    BoneMotionLimits, ForceLimits, Freshness, GateConfig, HAND_GUIDING_MAX_SPEED_M_S, JointLimits,
+    MAX_KEEP_OUT, MAX_TRACKING_WINDOW, MeasuredLimits, RegistrationLimits, StopConfig,
+    TcpSpeedLimits, Timing,
 };
 pub use constraint::{CutConstraint, MAX_BOUNDARY_VERTICES};
 pub use decision::{Decision, GateOutput, Outcome, StopPhase};
 pub use error::SafetyError;
 pub use gate::Gate;
 pub use geometry::{Aabb, KeepOut, Wall};
-pub use input::{GateInput, JogMode, MotionContext, RegistrationStatus};
+pub use input::{BoneMotionStatus, GateInput, JogMode, MotionContext, RegistrationStatus};
 pub use jog::{Jog, JogConfig, JogInput, JogOutput, JogStatus, WallKind};
 pub use reason::{Reason, ReasonSet, StopCategory};
 pub use types::{JOINTS, Joints, ToolKinematics, Twist, Wrench};

@@ -176,6 +176,13 @@ reasons! {
     BoneVolume = "bone_volume", Cat2, false;
     /// An automatic move through material without its active constraint (fail closed).
     ConstraintMissing = "constraint_missing", Cat2, false;
+    /// The bone moved since it was registered by more than the bone-motion threshold at the
+    /// burr or at the bone's reference (or the monitor's reading is not finite).
+    BoneMotion = "bone_motion", Cat2, false;
+    /// The bone-motion monitor's reading is older than allowed (a dropout, a lost link).
+    BoneMotionMonitorStale = "bone_motion_monitor_stale", Cat2, false;
+    /// The configuration requires a bone-motion monitor and none watches the bone.
+    BoneMotionMonitorMissing = "bone_motion_monitor_missing", Cat2, false;
 }
 
 impl Reason {

@@ -95,6 +95,7 @@ impl Rig {
             wrench_age_cycles: ((now - sample.stamp_ns) / 1_000_000) as u32,
             registration: RegistrationStatus::absent(),
             bone_volumes: [None; safety::MAX_BONES],
+            bone_motion: [safety::BoneMotionStatus::not_fitted(); safety::MAX_BONES],
             overrun_streak: 0,
             enabling_held: enabling,
             estop_pressed: estop,

@@ -14,13 +14,16 @@ use safety::{
     Reason, RegistrationStatus,
 };
 
+use super::bone_motion::BoneMotionTrack;
 use super::exec::Exec;
 use super::inputs::SafetyInputs;
 use super::job::PlannedBone;
 use super::recycle::Recycler;
 use super::shutdown::{Progress, Shutdown, ShutdownReport};
 use super::{AppError, ControllerConfig};
-use crate::hw::{ErrorCode, ForceSensor, JointFeedback, RobotBackend, WrenchSample};
+use crate::hw::{
+    BoneMonitor, ErrorCode, ForceSensor, JointFeedback, NoBoneMonitor, RobotBackend, WrenchSample,
+};
 use crate::kinematics::Puma560;
 use crate::modes::{
     Event, HardwareFault, JogMode, Mode, ModeMachine, OperatorCommand, Outcome as ModeOutcome,
@@ -39,13 +42,15 @@ const FAULT_CLEAR_CYCLES: u32 = 100;
 
 /// The hardware and registration source one cycle talks to.
 #[derive(Debug)]
-pub struct Io<'a, R, F, S> {
+pub struct Io<'a, R, F, S, M = NoBoneMonitor> {
     /// The arm.
     pub robot: &'a mut R,
     /// The wrist force/torque sensor.
     pub ft: &'a mut F,
     /// Registrations.
     pub registrations: &'a mut S,
+    /// The bone-motion monitor ([`NoBoneMonitor`] on a rig without one).
+    pub bone_monitor: &'a mut M,
 }
 
 /// Index of a bone in per-bone arrays.
@@ -93,6 +98,10 @@ pub struct Controller {
     wrench: WrenchSample,
     wrench_age: u32,
     have_wrench: bool,
+    /// The bone-motion monitor's readings and the bones' registered references.
+    bone_motion: BoneMotionTrack,
+    /// The last bone-monitor error logged, until the monitor reads cleanly.
+    bone_monitor_logged: Option<&'static str>,
     /// The e-stop and the enabling device (operator commands, or the backend's inputs).
     inputs: SafetyInputs,
     /// The run is ending.
@@ -153,6 +162,7 @@ impl Controller {
         }
         let intake = RegistrationIntake::new(order, cfg.heartbeat_timeout_ns);
         let inputs = SafetyInputs::new(cfg.safety_inputs);
+        let bone_motion = BoneMotionTrack::new(cfg.gate.bone_motion.max_age_cycles);
         Ok(Controller {
             cfg,
             arm,
@@ -172,6 +182,8 @@ impl Controller {
             wrench: WrenchSample::default(),
             wrench_age: u32::MAX,
             have_wrench: false,
+            bone_motion,
+            bone_monitor_logged: None,
             inputs,
             shutdown: None,
             jog_wall: None,
@@ -400,12 +412,12 @@ impl Controller {
 
     /// One control cycle at `now_ns`, `dt_s` after the previous one; `overrun_streak` is the
     /// number of overrunning cycles in a row up to the last one.
-    pub fn step<R: RobotBackend, F: ForceSensor, S: RegistrationSource>(
+    pub fn step<R: RobotBackend, F: ForceSensor, S: RegistrationSource, M: BoneMonitor>(
         &mut self,
         now_ns: u64,
         dt_s: f64,
         overrun_streak: u32,
-        io: &mut Io<'_, R, F, S>,
+        io: &mut Io<'_, R, F, S, M>,
     ) -> StepReport {
         if self.cycle == 0 {
             self.t0_ns = now_ns;
@@ -413,6 +425,7 @@ impl Controller {
         self.cycle += 1;
         self.read_sensors(now_ns, io);
         self.take_registrations(now_ns, io);
+        self.register_bone_references(now_ns);
         self.take_planned(now_ns);
         self.take_commands(now_ns);
         self.boot(now_ns);
@@ -436,11 +449,19 @@ impl Controller {
         }
     }
 
-    fn read_sensors<R: RobotBackend, F: ForceSensor, S>(
+    fn read_sensors<R: RobotBackend, F: ForceSensor, S, M: BoneMonitor>(
         &mut self,
         now_ns: u64,
-        io: &mut Io<'_, R, F, S>,
+        io: &mut Io<'_, R, F, S, M>,
     ) {
+        let read = self.bone_motion.read(now_ns, io.bone_monitor);
+        if read.error != self.bone_monitor_logged {
+            self.bone_monitor_logged = read.error;
+            if let Some(code) = read.error {
+                let n = self.bone_motion.errors() as f64;
+                self.note(now_ns, "bone_monitor_error", code, n);
+            }
+        }
         let mut clean = true;
         match io.robot.read(now_ns) {
             Ok(fb) => {
@@ -522,10 +543,27 @@ impl Controller {
         }
     }
 
-    fn take_registrations<R, F, S: RegistrationSource>(
+    /// Each bone's newest registration takes the monitor's reading of the bone as its
+    /// reference (once, when it arrives and the monitor is fresh).
+    fn register_bone_references(&mut self, now_ns: u64) {
+        for i in 0..self.order.len() {
+            let bone = self.order[i];
+            let id = self.intake.slot(bone).latest.map(|r| r.id);
+            if self.bone_motion.register(bone_index(bone), id) {
+                self.note(
+                    now_ns,
+                    "bone_monitor_reference",
+                    bone.name(),
+                    id.unwrap_or(0) as f64,
+                );
+            }
+        }
+    }
+
+    fn take_registrations<R, F, S: RegistrationSource, M>(
         &mut self,
         now_ns: u64,
-        io: &mut Io<'_, R, F, S>,
+        io: &mut Io<'_, R, F, S, M>,
     ) {
         let events = self.intake.update(io.registrations, now_ns);
         let job = self.modes.job_active();
@@ -924,12 +962,12 @@ impl Controller {
         }
     }
 
-    fn setpoint_gate_command<R: RobotBackend, F, S>(
+    fn setpoint_gate_command<R: RobotBackend, F, S, M>(
         &mut self,
         now_ns: u64,
         dt_s: f64,
         overrun_streak: u32,
-        io: &mut Io<'_, R, F, S>,
+        io: &mut Io<'_, R, F, S, M>,
     ) -> Decision {
         let mode = self.modes.mode();
         let q_released = *self.gate.released_q();
@@ -1047,6 +1085,7 @@ impl Controller {
             wrench_age_cycles: self.wrench_age,
             registration: self.registration_status(reg_bone),
             bone_volumes,
+            bone_motion: self.bone_motion.statuses(),
             overrun_streak,
             enabling_held: self.inputs.enabling_held(),
             estop_pressed: self.inputs.estop_pressed(),

@@ -4,6 +4,7 @@
 //! `tka-controller run` and the simulator's runs (`tka-sim cut`, `surgery`, …) are the same
 //! code: they differ only in the clock, the backends and the registration source they hand in.
 
+mod bone_motion;
 pub mod cycle;
 pub mod exec;
 pub mod inputs;

@@ -17,7 +17,7 @@
 //! harness may go on with the same controller in a later call (tests that script a run in
 //! parts); a hook returning false always ends at once (the simulator's scripts).
 
-use crate::hw::{Clock, ForceSensor, RobotBackend};
+use crate::hw::{BoneMonitor, Clock, ForceSensor, NoBoneMonitor, RobotBackend};
 use crate::modes::{Mode, ShutdownCause};
 use crate::registration_intake::RegistrationSource;
 use crate::rt::clock::monotonic_ns;
@@ -43,12 +43,12 @@ pub struct LoopLimits {
 
 /// Called around each cycle: the simulator's fault injection and scripting, or nothing. The
 /// hooks see the controller and the same backends and registration source the loop uses.
-pub trait LoopHooks<R, F, S> {
+pub trait LoopHooks<R, F, S, M = NoBoneMonitor> {
     /// Before the cycle at `now_ns` (after the wait). Return false to end the run.
     fn before_cycle(
         &mut self,
         ctl: &mut Controller,
-        io: &mut Io<'_, R, F, S>,
+        io: &mut Io<'_, R, F, S, M>,
         now_ns: u64,
     ) -> bool {
         let _ = (ctl, io, now_ns);
@@ -58,7 +58,7 @@ pub trait LoopHooks<R, F, S> {
     fn after_cycle(
         &mut self,
         ctl: &mut Controller,
-        io: &mut Io<'_, R, F, S>,
+        io: &mut Io<'_, R, F, S, M>,
         report: &StepReport,
         now_ns: u64,
     ) -> bool {
@@ -75,7 +75,7 @@ pub trait LoopHooks<R, F, S> {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct NoHooks;
 
-impl<R, F, S> LoopHooks<R, F, S> for NoHooks {}
+impl<R, F, S, M> LoopHooks<R, F, S, M> for NoHooks {}
 
 /// Why a run ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -136,10 +136,10 @@ impl DelayableClock for crate::rt::WallClock {
 }
 
 /// Runs `ctl` at its rate on `clock` until a limit is reached.
-pub fn run_loop<C, R, F, S, H>(
+pub fn run_loop<C, R, F, S, M, H>(
     ctl: &mut Controller,
     clock: &mut C,
-    io: &mut Io<'_, R, F, S>,
+    io: &mut Io<'_, R, F, S, M>,
     limits: LoopLimits,
     hooks: &mut H,
 ) -> LoopReport
@@ -148,7 +148,8 @@ where
     R: RobotBackend,
     F: ForceSensor,
     S: RegistrationSource,
-    H: LoopHooks<R, F, S>,
+    M: BoneMonitor,
+    H: LoopHooks<R, F, S, M>,
 {
     let period_ns = ctl.cfg.period_ns();
     let start_ns = clock.now_ns() + period_ns;

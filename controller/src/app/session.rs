@@ -159,11 +159,11 @@ struct AutoStart<H> {
 /// How long the unattended operator waits in a pause before resuming, ns.
 const AUTO_RESUME_AFTER_NS: u64 = 500_000_000;
 
-impl<R, F, S, H: LoopHooks<R, F, S>> LoopHooks<R, F, S> for AutoStart<H> {
+impl<R, F, S, M, H: LoopHooks<R, F, S, M>> LoopHooks<R, F, S, M> for AutoStart<H> {
     fn before_cycle(
         &mut self,
         ctl: &mut Controller,
-        io: &mut Io<'_, R, F, S>,
+        io: &mut Io<'_, R, F, S, M>,
         now_ns: u64,
     ) -> bool {
         if !self.counting {
@@ -180,7 +180,7 @@ impl<R, F, S, H: LoopHooks<R, F, S>> LoopHooks<R, F, S> for AutoStart<H> {
     fn after_cycle(
         &mut self,
         ctl: &mut Controller,
-        io: &mut Io<'_, R, F, S>,
+        io: &mut Io<'_, R, F, S, M>,
         report: &super::StepReport,
         now_ns: u64,
     ) -> bool {
@@ -428,6 +428,7 @@ where
                         robot: &mut robot,
                         ft: &mut ft,
                         registrations: &mut regs,
+                        bone_monitor: &mut crate::hw::NoBoneMonitor,
                     };
                     run_loop(&mut ctl, &mut clock, &mut io, limits, &mut hooks)
                 };

@@ -319,6 +319,53 @@ impl Gate {
     }
 }
 
+impl Gate {
+    /// The bone-motion monitor of the registration's bone, in contexts that need a
+    /// registration: fitted (when required), fresh, finite, and the bone's displacement since
+    /// its registration within the threshold at the burr (the last released and the measured
+    /// burr centre: where a moved plane matters) and at the bone's reference (the CT origin
+    /// the registration places, so that a bone moving while the burr is far from it is seen
+    /// before the next cut).
+    pub(super) fn check_bone_motion(&self, input: &GateInput<'_>) -> ReasonSet {
+        let mut r = ReasonSet::EMPTY;
+        if !input.context.needs_registration() {
+            return r;
+        }
+        let lim = &self.cfg.bone_motion;
+        let bone = usize::from(input.registration.bone);
+        let Some(m) = input.bone_motion.get(bone) else {
+            r.insert_if(lim.required, Reason::BoneMotionMonitorMissing);
+            return r;
+        };
+        if !m.fitted {
+            r.insert_if(lim.required, Reason::BoneMotionMonitorMissing);
+            return r;
+        }
+        if m.age_cycles > lim.max_age_cycles {
+            r.insert(Reason::BoneMotionMonitorStale);
+            return r;
+        }
+        if !m.is_finite() {
+            r.insert(Reason::BoneMotion);
+            return r;
+        }
+        let reference = input.registration.robot_from_ct.fixed_view::<3, 1>(0, 3);
+        let mut worst = m.displacement_at_m(&self.pose_prev.translation.vector);
+        if let Some(p) = self.measured_pose {
+            worst = worst.max(m.displacement_at_m(&p.translation.vector));
+        }
+        if input.registration.present && input.registration.is_finite() {
+            worst = worst.max(m.displacement_at_m(&reference.into_owned()));
+        }
+        // NaN (a finite reading cannot give one) counts as motion.
+        r.insert_if(
+            worst.is_nan() || worst > lim.max_displacement_m,
+            Reason::BoneMotion,
+        );
+        r
+    }
+}
+
 /// True when `m` is a rigid transform: orthonormal rotation with determinant +1 and last row
 /// `0 0 0 1`, all within `tol`.
 pub(crate) fn is_rigid(m: &nalgebra::Matrix4<f64>, tol: f64) -> bool {

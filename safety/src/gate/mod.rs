@@ -166,6 +166,7 @@ impl Gate {
         let (force, cond_f) = self.check_forces(input);
         cond = cond.union(cond_f);
         cond = cond.union(self.check_registration(input));
+        cond = cond.union(self.check_bone_motion(input));
         cond.insert_if(
             matches!(input.context, MotionContext::CuttingUnconstrained),
             Reason::ConstraintMissing,

@@ -234,6 +234,8 @@ impl<K: ToolKinematics> Rig<K> {
             wrench_age_cycles: 0,
             registration: self.registration,
             bone_volumes: [None; safety::MAX_BONES],
+            // A fitted monitor on a still bone: every test passes through the bone-motion check.
+            bone_motion: [safety::BoneMotionStatus::still(); safety::MAX_BONES],
             overrun_streak: 0,
             enabling_held: true,
             estop_pressed: false,

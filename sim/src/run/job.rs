@@ -444,6 +444,7 @@ pub fn run_job_on<H: JobHooks, C: DelayableClock>(
             robot: &mut stage.arm,
             ft: &mut stage.ft,
             registrations: &mut regs,
+            bone_monitor: &mut controller::hw::NoBoneMonitor,
         };
         let r = run_loop(&mut ctl, &mut clock, &mut io, limits, &mut bridge);
         (r, bridge.planes, bridge.measured)

@@ -73,6 +73,7 @@ impl Loop {
             wrench_age_cycles: 0,
             registration: RegistrationStatus::absent(),
             bone_volumes: [None; safety::MAX_BONES],
+            bone_motion: [safety::BoneMotionStatus::not_fitted(); safety::MAX_BONES],
             overrun_streak: 0,
             enabling_held: false,
             estop_pressed: false,

@@ -257,6 +257,7 @@ fn run_over_pty<'a>(
             robot: &mut robot,
             ft: &mut ft,
             registrations: &mut regs,
+            bone_monitor: &mut controller::hw::NoBoneMonitor,
         };
         let limits = LoopLimits {
             duration_ns: Some(30_000_000_000),

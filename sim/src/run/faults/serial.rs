@@ -265,6 +265,7 @@ pub(super) fn crc_burst(c: &Campaign) -> Result<FaultResult, Error> {
             robot: &mut robot,
             ft: &mut ft,
             registrations: &mut regs,
+            bone_monitor: &mut controller::hw::NoBoneMonitor,
         };
         let limits = LoopLimits {
             duration_ns: Some(10_000_000_000),
