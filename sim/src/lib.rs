@@ -11,6 +11,7 @@ pub mod digitizer;
 pub mod error;
 pub mod evaluate;
 pub mod ft;
+pub mod monitor;
 pub mod peers;
 pub mod realism;
 pub mod run;

@@ -120,13 +120,15 @@ pub struct SessionReport {
 
 /// The backends and hooks a factory builds in the loop thread.
 #[derive(Debug)]
-pub struct Rigging<R, F, H> {
+pub struct Rigging<R, F, H, B = crate::hw::NoBoneMonitor> {
     /// The arm.
     pub robot: R,
     /// The force sensor.
     pub ft: F,
     /// Hooks around each cycle.
     pub hooks: H,
+    /// The bone-motion monitor ([`crate::hw::NoBoneMonitor`] on a rig without one).
+    pub bone_monitor: B,
 }
 
 /// What a backend factory is given.
@@ -245,7 +247,7 @@ where
 
 /// [`run_session`], then `finish` in the loop thread with the backends and the controller as
 /// the loop left them (the simulator evaluates its bones there: its world is not `Send`).
-pub fn run_session_with<C, R, F, H, M, T, Fin>(
+pub fn run_session_with<C, R, F, H, B, M, T, Fin>(
     cfg: &SessionConfig,
     clock: C,
     make: M,
@@ -255,10 +257,11 @@ where
     C: DelayableClock + Send + 'static,
     R: RobotBackend,
     F: ForceSensor,
-    H: LoopHooks<R, F, IpcRegistrations>,
-    M: FnOnce(&RigContext) -> Result<Rigging<R, F, H>, AppError> + Send + 'static,
+    H: LoopHooks<R, F, IpcRegistrations, B>,
+    B: crate::hw::BoneMonitor,
+    M: FnOnce(&RigContext) -> Result<Rigging<R, F, H, B>, AppError> + Send + 'static,
     T: Send + 'static,
-    Fin: FnOnce(&mut Rigging<R, F, H>, &Controller) -> T + Send + 'static,
+    Fin: FnOnce(&mut Rigging<R, F, H, B>, &Controller) -> T + Send + 'static,
 {
     if cfg.plans.is_empty() {
         return Err(AppError::Config("at least one --plan is needed".into()));
@@ -414,8 +417,13 @@ where
                 )?;
                 let mut clock = clock;
                 let before = alloc::counts();
-                let Rigging { robot, ft, hooks } = rigging;
-                let (mut robot, mut ft) = (robot, ft);
+                let Rigging {
+                    robot,
+                    ft,
+                    hooks,
+                    bone_monitor,
+                } = rigging;
+                let (mut robot, mut ft, mut bone_monitor) = (robot, ft, bone_monitor);
                 let mut hooks = AutoStart {
                     inner: hooks,
                     enabled: auto_start,
@@ -428,7 +436,7 @@ where
                         robot: &mut robot,
                         ft: &mut ft,
                         registrations: &mut regs,
-                        bone_monitor: &mut crate::hw::NoBoneMonitor,
+                        bone_monitor: &mut bone_monitor,
                     };
                     run_loop(&mut ctl, &mut clock, &mut io, limits, &mut hooks)
                 };
@@ -438,6 +446,7 @@ where
                     robot,
                     ft,
                     hooks: hooks.inner,
+                    bone_monitor,
                 };
                 let finished = finish(&mut rigging, &ctl);
                 Ok((report, ctl, rt, allocations, finished))

@@ -473,7 +473,7 @@ impl Wired {
                 robot: &mut stage.arm,
                 ft: &mut stage.ft,
                 registrations: &mut self.registrations,
-                bone_monitor: &mut controller::hw::NoBoneMonitor,
+                bone_monitor: &mut stage.monitor,
             };
             let limits = controller::app::LoopLimits {
                 duration_ns: Some((max_s * 1e9) as u64),

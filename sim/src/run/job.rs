@@ -27,6 +27,7 @@ use crate::arm::SimArm;
 use crate::error::Error;
 use crate::evaluate::{BoneReport, EvalParams};
 use crate::ft::SimForceSensor;
+use crate::monitor::SimBoneMonitor;
 
 /// What the controller is told about one bone.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -230,14 +231,20 @@ impl MeasuredStats {
 }
 
 /// The loop's view of a simulated job: the arm, the sensor and the fixed registrations.
-pub type SimIo<'a> = Io<'a, SimArm<Puma560>, SimForceSensor, FixedRegistrations>;
+pub type SimIo<'a> = Io<'a, SimArm<Puma560>, SimForceSensor, FixedRegistrations, SimBoneMonitor>;
 
 /// Hooks of a simulated job: [`LoopHooks`] over the simulated backends (scripts, fault
 /// injection through `io.robot`, `io.ft`, `io.registrations` and the world behind
 /// `io.robot.world()`, progress).
-pub trait JobHooks: LoopHooks<SimArm<Puma560>, SimForceSensor, FixedRegistrations> {}
+pub trait JobHooks:
+    LoopHooks<SimArm<Puma560>, SimForceSensor, FixedRegistrations, SimBoneMonitor>
+{
+}
 
-impl<T: LoopHooks<SimArm<Puma560>, SimForceSensor, FixedRegistrations>> JobHooks for T {}
+impl<T: LoopHooks<SimArm<Puma560>, SimForceSensor, FixedRegistrations, SimBoneMonitor>> JobHooks
+    for T
+{
+}
 
 /// Options of a job run.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -320,7 +327,9 @@ struct Bridge<'a, H> {
     telemetry: Option<(&'a Receiver<Telemetry>, &'a mut Vec<Telemetry>)>,
 }
 
-impl<H: JobHooks> LoopHooks<SimArm<Puma560>, SimForceSensor, FixedRegistrations> for Bridge<'_, H> {
+impl<H: JobHooks> LoopHooks<SimArm<Puma560>, SimForceSensor, FixedRegistrations, SimBoneMonitor>
+    for Bridge<'_, H>
+{
     fn before_cycle(&mut self, ctl: &mut Controller, io: &mut SimIo<'_>, now_ns: u64) -> bool {
         self.hooks.before_cycle(ctl, io, now_ns)
     }
@@ -444,7 +453,7 @@ pub fn run_job_on<H: JobHooks, C: DelayableClock>(
             robot: &mut stage.arm,
             ft: &mut stage.ft,
             registrations: &mut regs,
-            bone_monitor: &mut controller::hw::NoBoneMonitor,
+            bone_monitor: &mut stage.monitor,
         };
         let r = run_loop(&mut ctl, &mut clock, &mut io, limits, &mut bridge);
         (r, bridge.planes, bridge.measured)

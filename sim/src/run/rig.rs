@@ -14,9 +14,12 @@ use registration::wire::Bone as WireBone;
 
 use crate::arm::{SimArm, SimArmParams};
 use crate::bone::{Bone, BoneKind};
-use crate::cutting::{BoneParams, Cutter, ForceParams, SharedWorld, VoxelBone, World};
+use crate::cutting::{
+    BoneParams, Cutter, ForceParams, MotionScript, SharedWorld, VoxelBone, World,
+};
 use crate::error::Error;
 use crate::ft::{FtParams, SimForceSensor};
+use crate::monitor::{MonitorParams, SimBoneMonitor};
 
 /// One bone of the job: its plan and its true shape as voxels (at the plan's default pose).
 #[derive(Debug, Clone)]
@@ -47,6 +50,10 @@ pub struct HardwareParams {
     pub arm: SimArmParams,
     /// The wrist sensor.
     pub ft: FtParams,
+    /// The bone-motion monitor (off by default).
+    pub monitor: MonitorParams,
+    /// What the bones do during a run (slips, creep, fixation; `None`: they stay put).
+    pub bone_motion: Option<MotionScript>,
 }
 
 /// Everything that stays the same across runs.
@@ -71,6 +78,8 @@ pub struct Stage {
     pub arm: SimArm<Puma560>,
     /// The simulated wrist sensor.
     pub ft: SimForceSensor,
+    /// The simulated bone-motion monitor (watching nothing unless the hardware has one).
+    pub monitor: SimBoneMonitor,
 }
 
 fn kind_of(bone: WireBone) -> BoneKind {
@@ -153,6 +162,9 @@ impl Theatre {
             v.set_robot_from_ct(*pose);
             world.add_bone(v);
         }
+        if let Some(script) = &self.hardware.bone_motion {
+            world.set_bone_motion(script);
+        }
         let world = world.into_shared();
         let arm = SimArm::new(
             SimArmParams {
@@ -172,6 +184,18 @@ impl Theatre {
             .with_tool_load(&self.config.gate.tool),
             world.clone(),
         );
-        Stage { world, arm, ft }
+        let monitor = SimBoneMonitor::new(
+            MonitorParams {
+                seed: seed ^ 0xb0e_0b0e,
+                ..self.hardware.monitor
+            },
+            world.clone(),
+        );
+        Stage {
+            world,
+            arm,
+            ft,
+            monitor,
+        }
     }
 }

@@ -40,6 +40,7 @@ use crate::digitizer::{Digitizer, DigitizerConfig, write_case};
 use crate::error::Error;
 use crate::evaluate::{BoneReport, EvalParams, write_bone_outputs_with};
 use crate::ft::SimForceSensor;
+use crate::monitor::SimBoneMonitor;
 use crate::realism::WorldErrors;
 
 /// The goal a plane must meet, as the paper and the domain set it: 1 mm and 1°.
@@ -212,11 +213,11 @@ struct SurgeryHooks {
     planes: PlaneClock,
 }
 
-impl<S> LoopHooks<SimArm<Puma560>, SimForceSensor, S> for SurgeryHooks {
+impl<S> LoopHooks<SimArm<Puma560>, SimForceSensor, S, SimBoneMonitor> for SurgeryHooks {
     fn after_cycle(
         &mut self,
         ctl: &mut Controller,
-        _io: &mut Io<'_, SimArm<Puma560>, SimForceSensor, S>,
+        _io: &mut Io<'_, SimArm<Puma560>, SimForceSensor, S, SimBoneMonitor>,
         report: &StepReport,
         now_ns: u64,
     ) -> bool {
@@ -652,26 +653,31 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
                 progress: hook_progress,
                 planes: PlaneClock::default(),
             },
+            bone_monitor: stage.monitor,
         })
     };
     let out_dir = opts.out.clone();
     let outputs = opts.outputs;
-    let finish = move |rig: &mut Rigging<SimArm<Puma560>, SimForceSensor, SurgeryHooks>,
-                       _ctl: &Controller| {
-        let world = rig.robot.world().clone();
-        let reports = world.borrow_mut().evaluate(&EvalParams::default());
-        let mut written = Ok(());
-        if outputs {
-            for (bone, report) in world.borrow().bones().iter().zip(&reports) {
-                if let Err(e) =
-                    write_bone_outputs_with(bone, &EvalParams::default(), Some(report), &out_dir)
-                {
-                    written = Err(e.to_string());
+    let finish =
+        move |rig: &mut Rigging<SimArm<Puma560>, SimForceSensor, SurgeryHooks, SimBoneMonitor>,
+              _ctl: &Controller| {
+            let world = rig.robot.world().clone();
+            let reports = world.borrow_mut().evaluate(&EvalParams::default());
+            let mut written = Ok(());
+            if outputs {
+                for (bone, report) in world.borrow().bones().iter().zip(&reports) {
+                    if let Err(e) = write_bone_outputs_with(
+                        bone,
+                        &EvalParams::default(),
+                        Some(report),
+                        &out_dir,
+                    ) {
+                        written = Err(e.to_string());
+                    }
                 }
             }
-        }
-        (reports, rig.hooks.planes.clone(), written)
-    };
+            (reports, rig.hooks.planes.clone(), written)
+        };
     let printer = opts.progress.then(|| {
         let p = progress.clone();
         let th = theatre.clone();

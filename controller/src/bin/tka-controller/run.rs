@@ -141,6 +141,7 @@ fn run_emulated(
             robot,
             ft,
             hooks: NoHooks,
+            bone_monitor: controller::hw::NoBoneMonitor,
         })
     };
     match clock {
@@ -204,6 +205,7 @@ fn run_serial(
             robot,
             ft,
             hooks: NoHooks,
+            bone_monitor: controller::hw::NoBoneMonitor,
         })
     };
     run_session(cfg, WallClock::new(a.spin_us * 1000), make)

@@ -53,6 +53,7 @@ use crate::digitizer::{Digitizer, DigitizerConfig, write_case};
 use crate::error::Error;
 use crate::evaluate::{BoneReport, EvalParams};
 use crate::ft::SimForceSensor;
+use crate::monitor::SimBoneMonitor;
 use crate::run::surgery::{RegistrarSpec, Registrars, write_points_csv};
 
 /// The roughing layer the fault comes on (the second from the top: bone all the way).
@@ -117,7 +118,7 @@ struct IpcHooks {
     detected_wall: Option<Duration>,
 }
 
-impl LoopHooks<SimArm<Puma560>, SimForceSensor, IpcRegistrations> for IpcHooks {
+impl LoopHooks<SimArm<Puma560>, SimForceSensor, IpcRegistrations, SimBoneMonitor> for IpcHooks {
     fn before_cycle(
         &mut self,
         ctl: &mut Controller,
@@ -273,7 +274,10 @@ fn run_session(
     };
     let theatre = c.theatre.clone();
     let (pose, seed, feed) = (c.true_pose, c.opts.seed, c.feed_m_s);
-    let make = move |ctx: &RigContext| -> Result<Rigging<SimArm<Puma560>, SimForceSensor, IpcHooks>, AppError> {
+    let make = move |ctx: &RigContext| -> Result<
+        Rigging<SimArm<Puma560>, SimForceSensor, IpcHooks, SimBoneMonitor>,
+        AppError,
+    > {
         let mut stage = theatre.instantiate(&[pose], ctx.q0_rad, seed);
         stage
             .ft
@@ -294,9 +298,10 @@ fn run_session(
             robot: stage.arm,
             ft: stage.ft,
             hooks,
+            bone_monitor: stage.monitor,
         })
     };
-    let finish = |rig: &mut Rigging<SimArm<Puma560>, SimForceSensor, IpcHooks>,
+    let finish = |rig: &mut Rigging<SimArm<Puma560>, SimForceSensor, IpcHooks, SimBoneMonitor>,
                   _ctl: &Controller|
      -> Finished {
         let world = rig.robot.world().clone();

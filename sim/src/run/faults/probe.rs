@@ -19,12 +19,13 @@ use safety::{CutConstraint, DriveState, Outcome, Reason, ReasonSet};
 
 use crate::arm::SimArm;
 use crate::ft::SimForceSensor;
+use crate::monitor::SimBoneMonitor;
 
 /// Joint speed below which a joint counts as at rest, rad/s (0.8 mm/s at the Puma's reach).
 pub const REST_RAD_S: f64 = 1e-3;
 
 /// The loop's view of a simulated stage with registration source `S`.
-pub type StageIo<'a, S> = Io<'a, SimArm<Puma560>, SimForceSensor, S>;
+pub type StageIo<'a, S> = Io<'a, SimArm<Puma560>, SimForceSensor, S, SimBoneMonitor>;
 
 /// `ready`: inject at the start of the next cycle when it returns true.
 pub type ReadyFn<'a, S> =
@@ -401,7 +402,9 @@ impl<S: RegistrationSource> Probe<'_, S> {
     }
 }
 
-impl<S: RegistrationSource> LoopHooks<SimArm<Puma560>, SimForceSensor, S> for Probe<'_, S> {
+impl<S: RegistrationSource> LoopHooks<SimArm<Puma560>, SimForceSensor, S, SimBoneMonitor>
+    for Probe<'_, S>
+{
     fn before_cycle(&mut self, ctl: &mut Controller, io: &mut StageIo<'_, S>, now_ns: u64) -> bool {
         self.m.start_ns.get_or_insert(now_ns);
         if self.armed && self.m.injected_ns.is_none() {

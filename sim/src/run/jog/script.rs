@@ -390,7 +390,9 @@ impl<'a> Script<'a> {
     }
 }
 
-impl LoopHooks<SimArm<Puma560>, SimForceSensor, FixedRegistrations> for Script<'_> {
+impl LoopHooks<SimArm<Puma560>, SimForceSensor, FixedRegistrations, crate::monitor::SimBoneMonitor>
+    for Script<'_>
+{
     fn before_cycle(&mut self, ctl: &mut Controller, io: &mut SimIo<'_>, now_ns: u64) -> bool {
         let Some(t0) = self.t0_ns else {
             return self.start(ctl, now_ns);
