@@ -127,7 +127,8 @@ impl SimBoneMonitor {
         self.disconnected = gone;
     }
 
-    fn sample(&mut self, t_ns: u64) {
+    /// Takes a sample of the world at `t_ns`, delivered at `deliver_ns`.
+    fn sample(&mut self, t_ns: u64, deliver_ns: u64) {
         let world = self.world.borrow();
         for &(i, bone) in &self.bones {
             let Some(b) = world.bones().get(i) else {
@@ -142,8 +143,11 @@ impl SimBoneMonitor {
                 *v = self.rng.sample::<f64, _>(StandardNormal);
             }
             let p = &self.params;
+            // The noise is the reference's own (about its origin, in its frame); a spike is a
+            // false displacement in the robot frame.
+            let spike = Translation3::from(spike);
             let noise = Isometry3::from_parts(
-                Translation3::from(Vector3::new(n[0], n[1], n[2]) * p.translation_noise_m + spike),
+                Translation3::from(Vector3::new(n[0], n[1], n[2]) * p.translation_noise_m),
                 UnitQuaternion::from_scaled_axis(
                     Vector3::new(n[3], n[4], n[5]) * p.rotation_noise_rad,
                 ),
@@ -154,11 +158,11 @@ impl SimBoneMonitor {
                 self.queue.pop_front();
             }
             let _ = self.queue.push_back(InFlight {
-                deliver_ns: t_ns + p.latency_ns,
+                deliver_ns,
                 sample: BoneReferenceSample {
                     bone,
-                    robot_from_reference: noise * b.robot_from_ct(),
-                    stamp_ns: t_ns + p.latency_ns,
+                    robot_from_reference: spike * b.robot_from_ct() * noise,
+                    stamp_ns: deliver_ns,
                     seq: self.seq,
                 },
             });
@@ -181,9 +185,16 @@ impl BoneMonitor for SimBoneMonitor {
             return Err(MonitorError::Disconnected);
         }
         let period = self.params.period_ns.max(1);
-        let mut next = *self.next_ns.get_or_insert(now_ns);
+        let mut next = match self.next_ns {
+            Some(n) => n,
+            None => {
+                // A monitor runs before the loop starts: the first read finds a sample.
+                self.sample(now_ns, now_ns);
+                now_ns + period
+            }
+        };
         while next <= now_ns {
-            self.sample(next);
+            self.sample(next, next + self.params.latency_ns);
             next += period;
         }
         self.next_ns = Some(next);
@@ -248,9 +259,11 @@ mod tests {
                 got.push((ms, s));
             }
         }
-        // 100 Hz, less the 100 ms dropout (10 samples), first at 5 ms.
-        assert_eq!(got[0].0, 5);
-        assert!((38..=41).contains(&got.len()), "{}", got.len());
+        // 100 Hz, less the 100 ms dropout (10 samples), the first at once (the monitor ran
+        // before the loop), the next taken at 10 ms and delivered at 15 ms.
+        assert_eq!(got[0].0, 0);
+        assert_eq!(got[1].0, 15);
+        assert!((39..=42).contains(&got.len()), "{}", got.len());
         assert!(got.windows(2).all(|w| w[1].0 - w[0].0 >= 10));
         let x = |s: &BoneReferenceSample| s.robot_from_reference.translation.vector.x;
         let before = got.iter().filter(|(t, _)| *t < 100).map(|(_, s)| x(s));

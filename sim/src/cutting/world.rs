@@ -173,6 +173,18 @@ impl World {
         }
     }
 
+    /// Starts the script's event `index` now (a scenario's own moment: the fault campaign
+    /// fires its slips mid-cut); false when there is no such event or it already started.
+    pub fn fire_bone_event(&mut self, index: usize, now_ns: u64) -> bool {
+        match self.motion.as_mut().and_then(|m| m.events.get_mut(index)) {
+            Some(e) if e.started_ns.is_none() => {
+                e.started_ns = Some(now_ns);
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// The scripted events that started so far, with their start times (ns).
     pub fn motion_events_started(&self) -> Vec<(super::motion::MotionEvent, u64)> {
         match &self.motion {
@@ -616,6 +628,68 @@ mod tests {
         let yielding = cut_slab(&mut w);
         assert!(yielding < 0.97 * still, "{still} → {yielding}");
         assert!(w.bone_displacement(0).translation.vector.z < -0.05e-3);
+    }
+
+    #[test]
+    fn the_evaluation_measures_against_the_moved_plane() {
+        // A plane 1 mm below the slab's top, cut with the burr's lowest point on it; half way
+        // the slab slips 0.4 mm up into the burr.
+        let sdf = |p: &Point3<f64>| {
+            let q = p.coords.abs() - Vector3::new(30e-3, 30e-3, 10.2e-3);
+            q.map(|v| v.max(0.0)).norm() + q.max().min(0.0)
+        };
+        let bounds = Bounds {
+            min_ct: Point3::new(-30e-3, -30e-3, -10e-3),
+            max_ct: Point3::new(30e-3, 30e-3, 10e-3),
+        };
+        let h = 25e-3;
+        let plane = crate::cutting::CutPlane::new(
+            "top",
+            Point3::new(0.0, 0.0, 9.2e-3),
+            Vector3::z(),
+            Vector3::x(),
+            vec![
+                nalgebra::Point2::new(-h, -h),
+                nalgebra::Point2::new(h, -h),
+                nalgebra::Point2::new(h, h),
+                nalgebra::Point2::new(-h, h),
+            ],
+        )
+        .unwrap();
+        let run = |slip: bool| {
+            let bone = VoxelBone::from_sdf(
+                "slab",
+                sdf,
+                &bounds,
+                vec![plane.clone()],
+                Isometry3::translation(0.5, 0.0, 0.0),
+                &BoneParams::default(),
+            )
+            .unwrap();
+            let mut w = World::new(3e-3, ForceParams::default());
+            w.add_bone(bone);
+            if slip {
+                w.set_bone_motion(
+                    &MotionScript::parse(
+                        "[[event]]\nkind = \"slip\"\nbone = \"slab\"\nat_s = 1.0\n\
+                         translation_mm = [0, 0, 0.4]\nduration_ms = 2\n",
+                    )
+                    .unwrap(),
+                );
+            }
+            let mut t = 0u64;
+            for s in 0..2000 {
+                let y = -20e-3 + 0.02 * f64::from(s) * 1e-3;
+                w.move_tool(t, &at(0.5, y, 9.2e-3 + 3e-3));
+                t += 1_000_000;
+            }
+            let r = w.evaluate(&crate::evaluate::EvalParams::default());
+            r[0].planes[0].max_overcut_mm
+        };
+        let still = run(false);
+        let slipped = run(true);
+        assert!(still < 0.05, "{still}");
+        assert!((slipped - 0.4).abs() < 0.1, "{slipped}");
     }
 
     #[test]

@@ -28,7 +28,9 @@
 //! | SIGTERM mid-cut, boot without power | in process | the signal flag, the operator's commands |
 //! | hardware e-stop, software cannot release it | `ServoLink` over a pty to `ServoPeer` (its inputs), iceoryx2 operator service | `ServoPeer::press_estop`, `tka-controller op`'s requests |
 //! | jitter trace | in process, the whole job | `TraceClock` replaying a recorded machine |
+//! | bone slips, knocks, creep, monitor dropout and noise spike | in process, the tibia moving in the world, the simulated bone-motion monitor | `World::fire_bone_event` |
 
+mod bone_motion;
 mod cutting;
 mod inputs;
 mod ipc;
@@ -119,11 +121,29 @@ pub enum Fault {
     IpcCannotReleaseEstop,
     /// The whole job through a recorded machine's late wake-ups.
     JitterTrace,
+    /// The tibia slips 0.5 mm (into the burr, 0.2° turn) during the finishing pass.
+    BoneSlip05Finishing,
+    /// The tibia slips 1 mm during the finishing pass.
+    BoneSlip1Finishing,
+    /// The tibia slips 3 mm during the finishing pass.
+    BoneSlip3Finishing,
+    /// The tibia is knocked 0.5 mm during a rapid.
+    BoneSlip05Rapid,
+    /// The tibia is knocked 1 mm during a rapid.
+    BoneSlip1Rapid,
+    /// The tibia is knocked 3 mm during a rapid.
+    BoneSlip3Rapid,
+    /// The tibia creeps 0.1 mm/s into the burr.
+    BoneCreep,
+    /// The bone-motion monitor delivers nothing for 0.5 s.
+    BoneMonitorDropout,
+    /// The bone-motion monitor reports a false 0.5 mm for 20 ms.
+    BoneMonitorNoiseSpike,
 }
 
 impl Fault {
     /// Every fault, in the campaign's order.
-    pub const ALL: [Fault; 28] = [
+    pub const ALL: [Fault; 37] = [
         Fault::RegistrationProcessKilled,
         Fault::ReRegistrationNewPublisher,
         Fault::RegistrationSupervisorHung,
@@ -152,6 +172,15 @@ impl Fault {
         Fault::HardwareEstop,
         Fault::IpcCannotReleaseEstop,
         Fault::JitterTrace,
+        Fault::BoneSlip05Finishing,
+        Fault::BoneSlip1Finishing,
+        Fault::BoneSlip3Finishing,
+        Fault::BoneSlip05Rapid,
+        Fault::BoneSlip1Rapid,
+        Fault::BoneSlip3Rapid,
+        Fault::BoneCreep,
+        Fault::BoneMonitorDropout,
+        Fault::BoneMonitorNoiseSpike,
     ];
 
     /// Stable name (the `"fault"` field of the JSON).
@@ -185,6 +214,15 @@ impl Fault {
             Fault::HardwareEstop => "hardware_estop",
             Fault::IpcCannotReleaseEstop => "ipc_cannot_release_estop",
             Fault::JitterTrace => "jitter_trace",
+            Fault::BoneSlip05Finishing => "bone_slip_0_5mm_finishing",
+            Fault::BoneSlip1Finishing => "bone_slip_1mm_finishing",
+            Fault::BoneSlip3Finishing => "bone_slip_3mm_finishing",
+            Fault::BoneSlip05Rapid => "bone_slip_0_5mm_rapid",
+            Fault::BoneSlip1Rapid => "bone_slip_1mm_rapid",
+            Fault::BoneSlip3Rapid => "bone_slip_3mm_rapid",
+            Fault::BoneCreep => "bone_creep",
+            Fault::BoneMonitorDropout => "bone_monitor_dropout",
+            Fault::BoneMonitorNoiseSpike => "bone_monitor_noise_spike",
         }
     }
 
@@ -228,6 +266,15 @@ impl Fault {
                 "e-stop pressed over iceoryx2, then release and enable tried"
             }
             Fault::JitterTrace => "the whole job replaying this machine's wake-up lateness",
+            Fault::BoneSlip05Finishing => "the tibia slips 0.5 mm into the burr mid-finishing",
+            Fault::BoneSlip1Finishing => "the tibia slips 1 mm into the burr mid-finishing",
+            Fault::BoneSlip3Finishing => "the tibia slips 3 mm into the burr mid-finishing",
+            Fault::BoneSlip05Rapid => "the tibia is knocked 0.5 mm during a rapid",
+            Fault::BoneSlip1Rapid => "the tibia is knocked 1 mm during a rapid",
+            Fault::BoneSlip3Rapid => "the tibia is knocked 3 mm during a rapid",
+            Fault::BoneCreep => "the tibia creeps 0.1 mm/s into the burr",
+            Fault::BoneMonitorDropout => "the bone-motion monitor delivers nothing for 0.5 s",
+            Fault::BoneMonitorNoiseSpike => "the bone-motion monitor reads a false 0.5 mm, 20 ms",
         }
     }
 }
@@ -354,6 +401,15 @@ impl Campaign {
             Fault::HardwareEstop => inputs::hardware_estop(self),
             Fault::IpcCannotReleaseEstop => inputs::ipc_cannot_release_estop(self),
             Fault::JitterTrace => stops::jitter_trace(self),
+            Fault::BoneSlip05Finishing
+            | Fault::BoneSlip1Finishing
+            | Fault::BoneSlip3Finishing
+            | Fault::BoneSlip05Rapid
+            | Fault::BoneSlip1Rapid
+            | Fault::BoneSlip3Rapid
+            | Fault::BoneCreep
+            | Fault::BoneMonitorDropout
+            | Fault::BoneMonitorNoiseSpike => bone_motion::scenario(self, fault),
         }?;
         r.wall_s = wall.elapsed().as_secs_f64();
         Ok(r)

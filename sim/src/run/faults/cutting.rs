@@ -43,6 +43,8 @@ pub(super) struct Run {
     pub log: Log,
     /// Why the loop ended.
     pub end: controller::app::runner::EndReason,
+    /// The tibia's displacement at the end (identity unless the world moves it).
+    pub final_displacement: Isometry3<f64>,
 }
 
 /// Runs the tibia job (or, with `auto_start` false, only boots it) on `theatre` with the exact
@@ -88,11 +90,13 @@ pub(super) fn run_probed(
         &mut probe,
     )?;
     let log = Log::from_telemetry(&out.telemetry, out.stop_reason);
+    let final_displacement = out.stage.world.borrow().bone_displacement(0);
     Ok(Run {
         m: probe.m,
         bones: out.bones,
         log,
         end: out.report.end,
+        final_displacement,
     })
 }
 

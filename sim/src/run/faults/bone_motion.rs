@@ -1,0 +1,255 @@
+//! Bone motion (issue 15 §4): the tibia slips (0.5, 1, 3 mm, with a 0.2° turn) during the
+//! finishing pass and during a rapid, creeps (0.1 mm/s), and the monitor drops out or reports a
+//! noise spike. The world moves the bone ([`crate::cutting::motion`]), the simulated monitor
+//! ([`crate::monitor`]) sees it at 100 Hz with 5 ms of latency, and the controller's gate must
+//! stop (`bone_motion`, `bone_motion_monitor_stale`: category 2, spindle off).
+//!
+//! The slips are the worst direction: along the plane's normal into the burr (with a lateral
+//! half), so the bone itself carries kept bone into the spinning burr before any monitor can
+//! see it. The cut is judged against the *moved* plane (the height maps live in the bone's CT
+//! frame): deepest cut at most 0.1 mm beyond what the slip carried into the burr (the bone's
+//! displacement along the plane's normal at the burr), and the burr at rest within 50 ms of a
+//! slip in the finishing pass (the issue's goal). A rapid runs at up to 0.9 of the joints'
+//! speed limits: its category 2 ramp takes up to `v/a` (0.2 s), so its bound is the controlled
+//! stop's, as for every other stop from a rapid; the spindle is off and the burr is in the air.
+
+use nalgebra::{Point3, Vector3};
+use safety::Reason;
+
+use super::cutting::{gate_stop, horizon_s, mid_cut, run_in_process};
+use super::probe::{ReadyFn, Script};
+use super::verdict::{Check, FaultResult, Reaction, assess, cut_figures};
+use super::{Campaign, Fault};
+use crate::cutting::motion::{EventKind, Trigger};
+use crate::cutting::{MotionEvent, MotionScript};
+use crate::error::Error;
+use crate::run::rig::Theatre;
+use controller::modes::Mode;
+use controller::registration_intake::FixedRegistrations;
+
+/// The issue's goal: burr at rest within this of a slip in the finishing pass, s.
+pub const SLIP_TO_REST_S: f64 = 0.050;
+
+/// Where the scenario fires its event.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Moment {
+    /// Mid-cut on the tibia's finishing layer.
+    Finishing,
+    /// In a rapid (spindle off, the burr faster than 50 mm/s) on the finishing layer.
+    Rapid,
+}
+
+/// The tibial plane's normal (into the material to remove) and in-plane u axis, robot frame.
+fn plane_axes(c: &Campaign) -> (Vector3<f64>, Vector3<f64>) {
+    let bone = &c.theatre.bones[0].voxels;
+    match bone.maps().first() {
+        Some(m) => (
+            c.true_pose.rotation * m.plane().normal_ct.into_inner(),
+            c.true_pose.rotation * m.plane().u_ct.into_inner(),
+        ),
+        None => (Vector3::z(), Vector3::x()),
+    }
+}
+
+/// A slip of `mm` along the plane's normal into the burr with half as much along the plane, and
+/// a 0.2° turn about the plane's u axis, over 5 ms.
+fn slip(c: &Campaign, mm: f64) -> EventKind {
+    let (n, u) = plane_axes(c);
+    EventKind::Slip {
+        translation_m: (n + 0.5 * u).normalize() * mm * 1e-3,
+        rotation_rad: u * 0.2f64.to_radians(),
+        duration_ns: 5_000_000,
+    }
+}
+
+/// The campaign's theatre with a monitor fitted and the bone's one event, fired by the script.
+fn theatre_with(c: &Campaign, kind: EventKind) -> Theatre {
+    let mut th = c.theatre.clone();
+    th.hardware.monitor.enabled = true;
+    th.hardware.bone_motion = Some(MotionScript {
+        seed: c.opts.seed,
+        fixation: None,
+        events: vec![MotionEvent {
+            bone: "tibia".into(),
+            trigger: Trigger::At(u64::MAX),
+            kind,
+        }],
+    });
+    th
+}
+
+fn ready<'a>(c: &'a Campaign, moment: Moment) -> ReadyFn<'a, FixedRegistrations> {
+    match moment {
+        Moment::Finishing => mid_cut(
+            c.finishing_layer,
+            4,
+            c.feed_m_s,
+            Some(&c.nominal.trajectory),
+        ),
+        Moment::Rapid => {
+            let layer = c.finishing_layer;
+            Box::new(move |ctl, io, r, _| {
+                r.mode == Mode::Executing
+                    && ctl.progress().is_some_and(|(_, _, l, _)| l == layer)
+                    && {
+                        let w = io.robot.world().borrow();
+                        !w.spindle_on() && w.tool_velocity_robot_m_s().norm() > 0.05
+                    }
+            })
+        }
+    }
+}
+
+/// The monitor's timing as the gate sees it: a sample's period and latency, s.
+fn monitor_delay_s(c: &Campaign) -> (f64, f64) {
+    let m = &c.theatre.hardware.monitor;
+    (m.period_ns as f64 * 1e-9, m.latency_ns as f64 * 1e-9)
+}
+
+/// Runs one bone-motion scenario: `kind` fired at `moment`, the gate expected to stop with
+/// `code` within `detect_s` (burr at rest by `stop_s`).
+fn run(
+    c: &Campaign,
+    fault: Fault,
+    moment: Moment,
+    kind: EventKind,
+    code: &'static str,
+    detect_s: f64,
+    stop_s: f64,
+) -> Result<FaultResult, Error> {
+    let th = theatre_with(c, kind);
+    let mut e = gate_stop(c, fault, Reaction::StopCat2, code, detect_s);
+    e.stop_bound_s = stop_s;
+    let script = Script::new(
+        ready(c, moment),
+        Box::new(|_, io, now| {
+            io.robot.world().borrow_mut().fire_bone_event(0, now);
+        }),
+        0.3,
+        8.0,
+    );
+    let run = run_in_process(
+        c,
+        &th,
+        true,
+        horizon_s(c),
+        script,
+        &[Reason::BoneMotion, Reason::BoneMotionMonitorStale],
+    )?;
+    // What the bone carried into the burr: its displacement along the plane's normal at the
+    // burr (where the burr was when the event began), as the world has it at the end.
+    let (n, _) = plane_axes(c);
+    let burr = Point3::from(run.m.injected_burr.unwrap_or_default());
+    let moved = run.final_displacement;
+    let carried_mm = ((moved * burr - burr).dot(&n)).max(0.0) * 1e3;
+    let mut r = assess(c, &e, &run.m, &run.bones, &run.log, vec![]);
+    // Against the moved plane: the slip's own depth is no overcut of the controller's.
+    let (overcut, beyond_plane) = cut_figures(&run.bones);
+    let tol = super::verdict::PLANE_TOLERANCE_MM + carried_mm;
+    let outside = run.bones.iter().fold(0.0, |a, b| a + b.removed_outside_mm3);
+    r.checks.retain(|k| {
+        k.check != "within 0.1 mm of the planes" && k.check != "nothing removed outside the prism"
+    });
+    r.checks.push(Check {
+        check: "within 0.1 mm of the moved plane beyond what the bone carried",
+        ok: overcut <= tol,
+        detail: format!(
+            "deepest cut {overcut:.4} mm below the moved plane; the bone carried {carried_mm:.4} mm \
+             into the burr (bound {tol:.3} mm); {beyond_plane:.3} mm³ removed beyond it"
+        ),
+    });
+    r.checks.push(Check {
+        check: "nothing removed outside the moved prism",
+        ok: outside <= super::verdict::NOTHING_MM3,
+        detail: format!("{outside:.3} mm³ outside the prism"),
+    });
+    r.passed = r.checks.iter().all(|k| k.ok);
+    Ok(r)
+}
+
+/// A slip of `mm` at `moment`.
+pub(super) fn slip_scenario(
+    c: &Campaign,
+    fault: Fault,
+    moment: Moment,
+    mm: f64,
+) -> Result<FaultResult, Error> {
+    let (period, latency) = monitor_delay_s(c);
+    // The slip's 5 ms, a sample's period and latency, one control cycle.
+    let detect = 0.005 + period + latency + c.period_s();
+    let stop = match moment {
+        Moment::Finishing => SLIP_TO_REST_S,
+        Moment::Rapid => detect + c.controlled_stop_s(),
+    };
+    run(c, fault, moment, slip(c, mm), "bone_motion", detect, stop)
+}
+
+/// The scenarios, by fault.
+pub(super) fn scenario(c: &Campaign, fault: Fault) -> Result<FaultResult, Error> {
+    use Moment::{Finishing, Rapid};
+    let (period, latency) = monitor_delay_s(c);
+    match fault {
+        Fault::BoneSlip05Finishing => slip_scenario(c, fault, Finishing, 0.5),
+        Fault::BoneSlip1Finishing => slip_scenario(c, fault, Finishing, 1.0),
+        Fault::BoneSlip3Finishing => slip_scenario(c, fault, Finishing, 3.0),
+        Fault::BoneSlip05Rapid => slip_scenario(c, fault, Rapid, 0.5),
+        Fault::BoneSlip1Rapid => slip_scenario(c, fault, Rapid, 1.0),
+        Fault::BoneSlip3Rapid => slip_scenario(c, fault, Rapid, 3.0),
+        Fault::BoneCreep => {
+            // 0.1 mm/s into the burr: the threshold is reached after 3 s.
+            let (n, _) = plane_axes(c);
+            let threshold = c.theatre.config.gate.bone_motion.max_displacement_m;
+            let rate = 0.1e-3;
+            let detect = threshold / rate + period + latency + c.period_s();
+            run(
+                c,
+                fault,
+                Finishing,
+                EventKind::Creep {
+                    velocity_m_s: n * rate,
+                    duration_ns: 60_000_000_000,
+                },
+                "bone_motion",
+                detect,
+                detect + SLIP_TO_REST_S,
+            )
+        }
+        Fault::BoneMonitorDropout => {
+            let age = f64::from(c.theatre.config.gate.bone_motion.max_age_cycles);
+            // The last sample may be a period old when the dropout begins.
+            let detect = period + (age + 1.0) * c.period_s();
+            run(
+                c,
+                fault,
+                Finishing,
+                EventKind::MonitorDropout {
+                    duration_ns: 500_000_000,
+                },
+                "bone_motion_monitor_stale",
+                detect,
+                detect + SLIP_TO_REST_S,
+            )
+        }
+        Fault::BoneMonitorNoiseSpike => {
+            // A false 0.5 mm for 20 ms: the gate cannot tell it from a slip and stops.
+            let (n, _) = plane_axes(c);
+            let detect = period + latency + c.period_s();
+            run(
+                c,
+                fault,
+                Finishing,
+                EventKind::MonitorNoiseSpike {
+                    translation_m: n * 0.5e-3,
+                    duration_ns: 20_000_000,
+                },
+                "bone_motion",
+                detect,
+                detect + SLIP_TO_REST_S,
+            )
+        }
+        _ => Err(Error::Setup(format!(
+            "{} is not a bone-motion scenario",
+            fault.name()
+        ))),
+    }
+}
