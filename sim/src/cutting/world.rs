@@ -656,7 +656,7 @@ mod tests {
             ],
         )
         .unwrap();
-        let run = |slip: bool| {
+        let run = |slip: bool, stop_at: u32| {
             let bone = VoxelBone::from_sdf(
                 "slab",
                 sdf,
@@ -672,24 +672,30 @@ mod tests {
                 w.set_bone_motion(
                     &MotionScript::parse(
                         "[[event]]\nkind = \"slip\"\nbone = \"slab\"\nat_s = 1.0\n\
-                         translation_mm = [0, 0, 0.4]\nduration_ms = 2\n",
+                         translation_mm = [0, 0, 0.4]\nduration_ms = 5\n",
                     )
                     .unwrap(),
                 );
             }
             let mut t = 0u64;
             for s in 0..2000 {
-                let y = -20e-3 + 0.02 * f64::from(s) * 1e-3;
+                if s == stop_at {
+                    w.set_spindle(false);
+                }
+                let y = -20e-3 + 0.013 * f64::from(s.min(stop_at)) * 1e-3;
                 w.move_tool(t, &at(0.5, y, 9.2e-3 + 3e-3));
                 t += 1_000_000;
             }
             let r = w.evaluate(&crate::evaluate::EvalParams::default());
             r[0].planes[0].max_overcut_mm
         };
-        let still = run(false);
-        let slipped = run(true);
+        let still = run(false, 2000);
+        let slipped = run(true, 2000);
         assert!(still < 0.05, "{still}");
         assert!((slipped - 0.4).abs() < 0.1, "{slipped}");
+        // The spindle stops 10 ms after the slip ended, as the gate stops it.
+        let stopped = run(true, 1015);
+        assert!((stopped - 0.4).abs() < 0.1, "{stopped}");
     }
 
     #[test]
