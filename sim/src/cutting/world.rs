@@ -523,16 +523,22 @@ mod tests {
     use crate::cutting::{BoneParams, Bounds, MotionScript};
     use nalgebra::Translation3;
 
-    fn slab_world() -> World {
-        // A slab 20.4 mm thick (|z| < 10.2 mm), 60 × 60 mm, CT frame = robot frame shifted by x.
-        let sdf = |p: &Point3<f64>| {
-            let q = p.coords.abs() - Vector3::new(30e-3, 30e-3, 10.2e-3);
-            q.map(|v| v.max(0.0)).norm() + q.max().min(0.0)
-        };
-        let bounds = Bounds {
+    /// A slab 20.4 mm thick (|z| < 10.2 mm), 60 × 60 mm, in its CT frame.
+    fn slab_sdf(p: &Point3<f64>) -> f64 {
+        let q = p.coords.abs() - Vector3::new(30e-3, 30e-3, 10.2e-3);
+        q.map(|v| v.max(0.0)).norm() + q.max().min(0.0)
+    }
+
+    fn slab_bounds() -> Bounds {
+        Bounds {
             min_ct: Point3::new(-30e-3, -30e-3, -10e-3),
             max_ct: Point3::new(30e-3, 30e-3, 10e-3),
-        };
+        }
+    }
+
+    fn slab_world() -> World {
+        // A slab 20.4 mm thick (|z| < 10.2 mm), 60 × 60 mm, CT frame = robot frame shifted by x.
+        let (sdf, bounds) = (slab_sdf, slab_bounds());
         let robot_from_ct = Isometry3::translation(0.5, 0.0, 0.0);
         let bone = VoxelBone::from_sdf(
             "slab",
@@ -634,14 +640,7 @@ mod tests {
     fn the_evaluation_measures_against_the_moved_plane() {
         // A plane 1 mm below the slab's top, cut with the burr's lowest point on it; half way
         // the slab slips 0.4 mm up into the burr.
-        let sdf = |p: &Point3<f64>| {
-            let q = p.coords.abs() - Vector3::new(30e-3, 30e-3, 10.2e-3);
-            q.map(|v| v.max(0.0)).norm() + q.max().min(0.0)
-        };
-        let bounds = Bounds {
-            min_ct: Point3::new(-30e-3, -30e-3, -10e-3),
-            max_ct: Point3::new(30e-3, 30e-3, 10e-3),
-        };
+        let (sdf, bounds) = (slab_sdf, slab_bounds());
         let h = 25e-3;
         let plane = crate::cutting::CutPlane::new(
             "top",
