@@ -511,11 +511,14 @@ pub fn register(
             }
         } else {
             warnings.push(format!(
-                "envelope: the layer fit moved the estimate {:.1}° / {:.1} mm with {:.0}% of the points on a layer, more than a layer of {:.1} mm can explain: kept least squares",
+                "envelope: not taken (it moved the estimate {:.1}° / {:.1} mm with {:.0}% of the points on a layer and σ {:.2} mm; taken up to {:.1} mm at the centroid, {:.0}% lifted and σ {:.2} mm): kept least squares",
                 moved_rad.to_degrees(),
                 moved_mm * 1e3,
                 fit.layer_share * 100.0,
-                e.layer_max * 1e3
+                fit.sigma * 1e3,
+                e.layer_max * 1e3,
+                e.max_layer_share * 100.0,
+                e.max_sigma * 1e3
             ));
         }
         iterations += fit.iterations;
