@@ -50,11 +50,10 @@ fn tka_register() -> PathBuf {
     exe
 }
 
-#[test]
-fn a_short_surgery_meets_the_goal_end_to_end() {
-    let out = std::env::temp_dir().join(format!("tka-surgery-ci-{}", std::process::id()));
-    let hardware = HardwareParams::default();
-    let opts = SurgeryOptions {
+/// A short tibia surgery in the exact world (seed 3, 120 points), writing into `out`, no
+/// images or meshes.
+fn tibia_surgery(out: std::path::PathBuf) -> SurgeryOptions {
+    SurgeryOptions {
         plans: vec![root().join("data/plans/tibia.toml")],
         seed: 3,
         points: 120,
@@ -64,14 +63,23 @@ fn a_short_surgery_meets_the_goal_end_to_end() {
         pose_offset_mm: 5.0,
         pose_rotation_deg: 3.0,
         rate_hz: 1000.0,
-        hardware,
+        hardware: HardwareParams::default(),
         model: ModelFile::Surface,
         register_exe: tka_register(),
-        out: out.clone(),
-        outputs: true,
+        out,
+        outputs: false,
         progress: false,
         log_every: 0,
         world: sim::realism::WorldErrors::exact(),
+    }
+}
+
+#[test]
+fn a_short_surgery_meets_the_goal_end_to_end() {
+    let out = std::env::temp_dir().join(format!("tka-surgery-ci-{}", std::process::id()));
+    let opts = SurgeryOptions {
+        outputs: true,
+        ..tibia_surgery(out.clone())
     };
     let r = run_surgery(&opts).expect("the surgery runs");
     assert_eq!(r.registration.len(), 1);
@@ -91,7 +99,12 @@ fn a_short_surgery_meets_the_goal_end_to_end() {
     // The run's page: every image and link it names exists next to it, and it shows the
     // plane's deviation image and the rendered bone.
     let html_path = sim::run::surgery_html::write_surgery_html(&out, &r).expect("report.html");
-    let refs = check_html_references(&html_path);
+    let refs = tka_report::html::check_references(&html_path).expect("every reference exists");
+    assert!(
+        !refs.is_empty(),
+        "{} refers to nothing",
+        html_path.display()
+    );
     for expected in [
         "tibia_tibial.png",
         "tibia_resected.png",
@@ -115,27 +128,6 @@ fn a_short_surgery_meets_the_goal_end_to_end() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// Parses the page at `path` and checks that every image and link it refers to exists
-/// relative to it (fragments and `mailto:` aside); returns the references.
-fn check_html_references(path: &std::path::Path) -> Vec<String> {
-    let html = std::fs::read_to_string(path).unwrap();
-    let dir = path.parent().unwrap();
-    let refs = tka_report::html::references(&html);
-    assert!(!refs.is_empty(), "{} refers to nothing", path.display());
-    for r in &refs {
-        if r.starts_with('#') || r.starts_with("mailto:") {
-            continue;
-        }
-        let file = r.split('#').next().unwrap();
-        assert!(
-            dir.join(file).is_file(),
-            "{} refers to {r}, which does not exist",
-            path.display()
-        );
-    }
-    refs
-}
-
 /// The realistic world through the whole surgery, against the exact one; and the campaign's
 /// worker pool: the same reports on one thread as on two.
 #[test]
@@ -143,25 +135,7 @@ fn the_realistic_world_costs_accuracy_and_the_thread_count_changes_nothing() {
     use sim::realism::WorldErrors;
     use sim::run::campaign::run_seeds;
     let out = std::env::temp_dir().join(format!("tka-surgery-real-{}", std::process::id()));
-    let base = SurgeryOptions {
-        plans: vec![root().join("data/plans/tibia.toml")],
-        seed: 3,
-        points: 120,
-        noise_mm: 0.3,
-        outliers: 0.1,
-        landmark_error_mm: 2.0,
-        pose_offset_mm: 5.0,
-        pose_rotation_deg: 3.0,
-        rate_hz: 1000.0,
-        hardware: HardwareParams::default(),
-        model: ModelFile::Surface,
-        register_exe: tka_register(),
-        out: out.join("exact"),
-        outputs: false,
-        progress: false,
-        log_every: 0,
-        world: WorldErrors::exact(),
-    };
+    let base = tibia_surgery(out.join("exact"));
     let real = SurgeryOptions {
         world: WorldErrors::realistic(),
         out: out.join("real"),
