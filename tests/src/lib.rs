@@ -9,6 +9,8 @@
 //! selects every package), so `target/ci/tka-register` is there and current. `cargo test -p
 //! tests` alone does not build it: [`workspace_exe`] then says how to.
 
+pub mod process;
+
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 

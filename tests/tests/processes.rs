@@ -7,91 +7,12 @@
 // Test code: a failed unwrap or expect is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::path::Path;
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-use registration::ipc::Isolation;
 use serde_json::Value;
-
-/// A child process killed when the test ends, however it ends.
-struct Running(Child);
-
-impl Drop for Running {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl Running {
-    fn wait_for(&mut self, limit: Duration) -> ExitStatus {
-        let t0 = Instant::now();
-        loop {
-            if let Some(s) = self.0.try_wait().unwrap() {
-                return s;
-            }
-            assert!(t0.elapsed() < limit, "still running after {limit:?}");
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
-
-struct Scene {
-    iso: Isolation,
-    dir: PathBuf,
-}
-
-impl Scene {
-    fn new(tag: &str) -> Scene {
-        let dir = tests::scratch_dir(tag);
-        std::fs::create_dir_all(&dir).unwrap();
-        Scene {
-            iso: Isolation::unique(tag),
-            dir,
-        }
-    }
-
-    fn command(&self, exe: &str, log: &str) -> Command {
-        let mut c = Command::new(tests::workspace_exe(exe).unwrap());
-        c.current_dir(tests::repo_root())
-            .envs(self.iso.env_vars())
-            .stdin(Stdio::null())
-            .stdout(std::fs::File::create(self.dir.join(format!("{log}.out"))).unwrap())
-            .stderr(std::fs::File::create(self.dir.join(format!("{log}.err"))).unwrap());
-        c
-    }
-
-    /// `tka-controller op WORDS`: its exit code (0 taken, 1 refused, 2 nobody answered) and
-    /// its answer.
-    fn op(&self, words: &str) -> (i32, String) {
-        let out = Command::new(tests::workspace_exe("tka-controller").unwrap())
-            .arg("op")
-            .args(words.split_whitespace())
-            .envs(self.iso.env_vars())
-            .output()
-            .unwrap();
-        (
-            out.status.code().unwrap_or(-1),
-            String::from_utf8_lossy(&out.stdout).trim().to_string(),
-        )
-    }
-
-    fn file(&self, name: &str) -> PathBuf {
-        self.dir.join(name)
-    }
-}
-
-impl Drop for Scene {
-    fn drop(&mut self) {
-        self.iso.cleanup();
-    }
-}
-
-fn json(path: &Path) -> Value {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap()
-}
+use tests::process::{Running, Scene, json};
 
 /// Every non-cycle line of a telemetry log.
 fn events(path: &Path) -> Vec<Value> {

@@ -15,12 +15,12 @@
 // Test code: a failed unwrap or expect is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::path::Path;
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-use registration::ipc::Isolation;
 use serde_json::Value;
+use tests::process::{Running, Scene, json};
 
 const PLAN: &str = "data/plans/tibia_short.toml";
 
@@ -43,94 +43,6 @@ const TIMING_STOPS: [&str; 9] = [
 /// path (`tracking_error`), or the first cycle after a stall finds the hold setpoint far from the
 /// arm (`setpoint_jump`); both are accepted only in a run that overran deadlines.
 const STARVED_STOPS: [&str; 2] = ["tracking_error", "setpoint_jump"];
-
-/// A child process killed when the test ends, however it ends.
-struct Running(Child);
-
-impl Drop for Running {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl Running {
-    fn exited(&mut self) -> Option<ExitStatus> {
-        self.0.try_wait().unwrap()
-    }
-
-    fn wait_for(&mut self, limit: Duration) -> ExitStatus {
-        let t0 = Instant::now();
-        loop {
-            if let Some(s) = self.exited() {
-                return s;
-            }
-            assert!(t0.elapsed() < limit, "still running after {limit:?}");
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
-
-struct Scene {
-    iso: Isolation,
-    dir: PathBuf,
-}
-
-impl Scene {
-    fn command(&self, exe: &str, log: &str) -> Command {
-        let mut c = Command::new(tests::workspace_exe(exe).unwrap());
-        c.current_dir(tests::repo_root())
-            .envs(self.iso.env_vars())
-            .stdin(Stdio::null())
-            .stdout(std::fs::File::create(self.file(&format!("{log}.out"))).unwrap())
-            .stderr(std::fs::File::create(self.file(&format!("{log}.err"))).unwrap());
-        c
-    }
-
-    fn file(&self, name: &str) -> PathBuf {
-        self.dir.join(name)
-    }
-
-    /// `tka-controller op WORDS`: exit code (0 taken, 1 refused, 2 nobody answered), answer.
-    fn op(&self, words: &str) -> (i32, String) {
-        let out = Command::new(tests::workspace_exe("tka-controller").unwrap())
-            .arg("op")
-            .args(words.split_whitespace())
-            .envs(self.iso.env_vars())
-            .output()
-            .unwrap();
-        (
-            out.status.code().unwrap_or(-1),
-            String::from_utf8_lossy(&out.stdout).trim().to_string(),
-        )
-    }
-
-    /// `tka-sim inject WORDS` to the running devices: exit code and answer.
-    fn inject(&self, words: &str) -> (i32, String) {
-        let out = Command::new(tests::workspace_exe("tka-sim").unwrap())
-            .arg("inject")
-            .arg("--devices")
-            .arg(self.file("devices/devices.json"))
-            .args(words.split_whitespace())
-            .output()
-            .unwrap();
-        (
-            out.status.code().unwrap_or(-1),
-            String::from_utf8_lossy(&out.stdout).trim().to_string(),
-        )
-    }
-}
-
-impl Drop for Scene {
-    fn drop(&mut self) {
-        self.iso.cleanup();
-    }
-}
-
-fn json(path: &Path) -> Value {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap()
-}
 
 /// The transitions of a telemetry log so far: (t_s, from, to, cause). A line being written
 /// may be incomplete: it is skipped.
@@ -159,12 +71,8 @@ fn f(v: &Value, k: &str) -> f64 {
 #[test]
 fn the_production_controller_cuts_the_tibia_over_the_serial_links_as_the_simulator_does() {
     let tag = "serial-rehearsal";
-    let s = Scene {
-        iso: Isolation::unique(tag),
-        dir: tests::scratch_dir(tag),
-    };
-    let _ = std::fs::remove_dir_all(&s.dir);
-    std::fs::create_dir_all(&s.dir).unwrap();
+    let _ = std::fs::remove_dir_all(tests::scratch_dir(tag));
+    let s = Scene::new(tag);
 
     let mut devices = s.command("tka-sim", "devices");
     devices
