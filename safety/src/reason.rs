@@ -177,8 +177,11 @@ reasons! {
     /// An automatic move through material without its active constraint (fail closed).
     ConstraintMissing = "constraint_missing", Cat2, false;
     /// The bone moved since it was registered by more than the bone-motion threshold at the
-    /// burr or at the bone's reference (or the monitor's reading is not finite).
-    BoneMotion = "bone_motion", Cat2, false;
+    /// burr or at the bone's reference (or the monitor's reading is not finite). Category 1:
+    /// the path-preserving ramp, then the drives off — the brakes hold the arm still from the
+    /// end of the ramp, where a powered hold settles back over tens of milliseconds, and keep
+    /// it there while the bone is registered again (minutes).
+    BoneMotion = "bone_motion", Cat1, false;
     /// The bone-motion monitor's reading is older than allowed (a dropout, a lost link).
     BoneMotionMonitorStale = "bone_motion_monitor_stale", Cat2, false;
     /// The configuration requires a bone-motion monitor and none watches the bone.

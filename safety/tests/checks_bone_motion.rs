@@ -1,6 +1,6 @@
 //! The bone-motion checks (issue 15 §3): a bone that moved more than the threshold since its
-//! registration, at the burr or at the bone's reference, stops the motion with category 2 and
-//! the spindle off, latched; a stale or missing monitor stops as well. Each check has a test
+//! registration, at the burr or at the bone's reference, stops the motion with category 1 and
+//! the spindle off, latched; a stale or missing monitor stops as well (category 2). Each check has a test
 //! that trips it and one, at the boundary, that does not.
 // Test code: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -35,7 +35,12 @@ fn with_motion(rig: &mut Rig<Gantry>, ctx: MotionContext<'_>, m: BoneMotionStatu
 
 fn assert_stop(d: &Decision, r: Reason) {
     assert!(d.active.contains(r), "{r} not active: {d:?}");
-    assert_eq!(d.outcome, Outcome::Stop(StopCategory::Cat2), "{d:?}");
+    let category = if r == Reason::BoneMotion {
+        StopCategory::Cat1
+    } else {
+        StopCategory::Cat2
+    };
+    assert_eq!(d.outcome, Outcome::Stop(category), "{d:?}");
     assert!(!d.spindle_on, "the spindle stops with the bone: {d:?}");
 }
 
@@ -155,6 +160,38 @@ mod bone_motion {
             MotionContext::Cutting(&c),
             BoneMotionStatus::still(),
         ));
+    }
+
+    #[test]
+    fn standing_still_a_moved_bone_is_seen_but_a_stale_monitor_is_not() {
+        // A stop raised first by another sensor (the force of a slip into the burr) holds the
+        // arm in `Idle`: the moved bone must still be seen there, latched, and hold the reset.
+        let mut rig = gantry();
+        let d = with_motion(
+            &mut rig,
+            MotionContext::Idle,
+            moved(Vector3::new(0.0, 0.0, 1e-3)),
+        );
+        assert!(d.active.contains(Reason::BoneMotion), "{d:?}");
+        assert_eq!(d.outcome, Outcome::Stop(StopCategory::Cat1), "{d:?}");
+        assert_eq!(
+            rig.gate.reset(),
+            Err(SafetyError::ResetRefused(Reason::BoneMotion))
+        );
+        // Standing still, a stale or missing reading is no reason to stop.
+        let mut rig = gantry();
+        let stale = BoneMotionStatus {
+            age_cycles: 10_000,
+            ..BoneMotionStatus::still()
+        };
+        assert_clear(&with_motion(&mut rig, MotionContext::Idle, stale));
+        // Without a registration there is no bone to watch.
+        let mut rig = gantry();
+        let q = rig.offset(xyz(0.0, 0.0, 0.0));
+        let mut i: GateInput<'_> = rig.input(MotionContext::Idle, q);
+        i.registration.present = false;
+        i.bone_motion[0] = moved(Vector3::new(0.0, 0.0, 1e-3));
+        assert_clear(&rig.step(&i).decision);
     }
 
     #[test]

@@ -1061,6 +1061,13 @@ impl Controller {
             context = MotionContext::Jog(jog_mode);
         }
         let moving = context.is_motion();
+        // Standing still (paused, stopped, ready), the gate still watches the bone of the job
+        // in progress: a bone that moved while the arm stood is a moved bone, and a stop
+        // raised first by another sensor must also know it (bone motion asks for a new
+        // registration).
+        if !moving && reg_bone.is_none() {
+            reg_bone = self.exec.progress().map(|p| p.0);
+        }
         // The bones' volumes, placed by the registrations in use (before the job, the newest):
         // the gate keeps the burr out of them outside their planned cuts.
         let mut bone_volumes = [None; safety::MAX_BONES];

@@ -321,28 +321,34 @@ impl Gate {
 
 impl Gate {
     /// The bone-motion monitor of the registration's bone, in contexts that need a
-    /// registration: fitted (when required), fresh, finite, and the bone's displacement since
+    /// registration (and, standing still with a registration, its displacement alone):
+    /// fitted (when required), fresh, finite, and the bone's displacement since
     /// its registration within the threshold at the burr (the last released and the measured
     /// burr centre: where a moved plane matters) and at the bone's reference (the CT origin
     /// the registration places, so that a bone moving while the burr is far from it is seen
     /// before the next cut).
     pub(super) fn check_bone_motion(&self, input: &GateInput<'_>) -> ReasonSet {
         let mut r = ReasonSet::EMPTY;
-        if !input.context.needs_registration() {
+        // Motion that relies on the registration needs a fresh reading; standing still with a
+        // registration, a fresh reading that shows the bone moved is a condition too (so that
+        // a stop raised first by the force sees it, and a reset waits for the new
+        // registration), but a missing or stale one is not (the arm is not moving).
+        let motion = input.context.needs_registration();
+        if !motion && (input.context.is_motion() || !input.registration.present) {
             return r;
         }
         let lim = &self.cfg.bone_motion;
         let bone = usize::from(input.registration.bone);
         let Some(m) = input.bone_motion.get(bone) else {
-            r.insert_if(lim.required, Reason::BoneMotionMonitorMissing);
+            r.insert_if(motion && lim.required, Reason::BoneMotionMonitorMissing);
             return r;
         };
         if !m.fitted {
-            r.insert_if(lim.required, Reason::BoneMotionMonitorMissing);
+            r.insert_if(motion && lim.required, Reason::BoneMotionMonitorMissing);
             return r;
         }
         if m.age_cycles > lim.max_age_cycles {
-            r.insert(Reason::BoneMotionMonitorStale);
+            r.insert_if(motion, Reason::BoneMotionMonitorStale);
             return r;
         }
         if !m.is_finite() {

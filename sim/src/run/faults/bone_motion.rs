@@ -18,7 +18,7 @@ use safety::Reason;
 
 use super::cutting::{gate_stop, horizon_s, mid_cut, run_in_process};
 use super::probe::{ReadyFn, Script};
-use super::verdict::{Check, FaultResult, Reaction, assess, cut_figures};
+use super::verdict::{Check, FaultResult, LogExpect, Reaction, assess, cut_figures};
 use super::{Campaign, Fault};
 use crate::cutting::motion::{EventKind, Trigger};
 use crate::cutting::{MotionEvent, MotionScript};
@@ -80,12 +80,32 @@ fn theatre_with(c: &Campaign, kind: EventKind) -> Theatre {
 
 fn ready<'a>(c: &'a Campaign, moment: Moment) -> ReadyFn<'a, FixedRegistrations> {
     match moment {
-        Moment::Finishing => mid_cut(
-            c.finishing_layer,
-            4,
-            c.feed_m_s,
-            Some(&c.nominal.trajectory),
-        ),
+        Moment::Finishing => {
+            let mut cutting = mid_cut(
+                c.finishing_layer,
+                4,
+                c.feed_m_s,
+                Some(&c.nominal.trajectory),
+            );
+            // Over bone, not over the air beyond the bone's outline the passes run out to: a
+            // millimetre below the burr, on the planned plane's normal, there is bone.
+            Box::new(move |ctl, io, r, now| {
+                cutting(ctl, io, r, now) && {
+                    let w = io.robot.world().borrow();
+                    let (Some(tool), Some(bone)) = (w.robot_from_tool(), w.bones().first()) else {
+                        return false;
+                    };
+                    let Some(plane) = bone.maps().first().map(|m| m.plane()) else {
+                        return false;
+                    };
+                    let burr_ct = bone
+                        .robot_from_ct()
+                        .inverse_transform_point(&Point3::from(tool.translation.vector));
+                    let below = burr_ct - plane.normal_ct.into_inner() * (w.burr_radius_m() + 1e-3);
+                    bone.grid().initial_distance(&below) < -0.5e-3
+                }
+            })
+        }
         Moment::Rapid => {
             let layer = c.finishing_layer;
             Box::new(move |ctl, io, r, _| {
@@ -106,8 +126,30 @@ fn monitor_delay_s(c: &Campaign) -> (f64, f64) {
     (m.period_ns as f64 * 1e-9, m.latency_ns as f64 * 1e-9)
 }
 
+/// The reasons that may stop a slip into the burr first: the bone monitor, or the force at the
+/// burr a sample earlier (the bone pushed into the spinning burr: the cutting force past its
+/// stop limit, or the feed's force control braking harder than the joints' acceleration
+/// limit). Whichever stops first, `bone_motion` must follow: it is what asks for a new
+/// registration.
+const SLIP_STOPS: &[&str] = &[
+    "bone_motion",
+    "cutting_overload",
+    "joint_acceleration_limit",
+];
+
+/// Volume a sphere of radius `r` removes from a half-space it stands `d` deep in, moving `l`
+/// along the surface: the cap, and the circular segment swept, m³.
+fn swept_cap_m3(r: f64, d: f64, l: f64) -> f64 {
+    let d = d.clamp(0.0, 2.0 * r);
+    let cap = std::f64::consts::PI * d * d * (3.0 * r - d) / 3.0;
+    let h = r - d;
+    let segment =
+        r * r * (h / r).clamp(-1.0, 1.0).acos() - h * (2.0 * r * d - d * d).max(0.0).sqrt();
+    cap + segment * l
+}
+
 /// Runs one bone-motion scenario: `kind` fired at `moment`, the gate expected to stop with
-/// `code` within `detect_s` (burr at rest by `stop_s`).
+/// `code` (any of `codes` first, when given) within `detect_s` (burr at rest by `stop_s`).
 fn run(
     c: &Campaign,
     fault: Fault,
@@ -118,8 +160,17 @@ fn run(
     stop_s: f64,
 ) -> Result<FaultResult, Error> {
     let th = theatre_with(c, kind);
-    let mut e = gate_stop(c, fault, Reaction::StopCat2, code, detect_s);
+    let slip = matches!(kind, EventKind::Slip { .. });
+    let reaction = if code == "bone_motion" {
+        Reaction::StopCat1
+    } else {
+        Reaction::StopCat2
+    };
+    let mut e = gate_stop(c, fault, reaction, code, detect_s);
     e.stop_bound_s = stop_s;
+    if slip {
+        e.log = LogExpect::GateStopAnyOf(SLIP_STOPS);
+    }
     let script = Script::new(
         ready(c, moment),
         Box::new(|_, io, now| {
@@ -158,11 +209,43 @@ fn run(
              into the burr (bound {tol:.3} mm); {beyond_plane:.3} mm³ removed beyond it"
         ),
     });
-    r.checks.push(Check {
-        check: "nothing removed outside the moved prism",
-        ok: outside <= super::verdict::NOTHING_MM3,
-        detail: format!("{outside:.3} mm³ outside the prism"),
-    });
+    if slip {
+        // What the slip carried in is removed below the moved plane (and, on the voxels,
+        // outside the moved prism's allowed region): no more than the burr standing that deep
+        // in the bone removes while it travels on at the feed until it is at rest.
+        let radius = c.theatre.config.gate.burr_radius_m;
+        let travel = run.m.injected_speed_m_s * run.m.stop_ms().unwrap_or(f64::INFINITY) * 1e-3;
+        let bound = swept_cap_m3(radius, tol * 1e-3, travel) * 1e9;
+        r.checks.push(Check {
+            check: "bone motion latched",
+            ok: run.m.reasons_after.contains(Reason::BoneMotion),
+            detail: format!(
+                "bone_motion {} after the slip (a new registration is asked for)",
+                if run.m.reasons_after.contains(Reason::BoneMotion) {
+                    "active"
+                } else {
+                    "NOT active"
+                }
+            ),
+        });
+        r.checks.push(Check {
+            check: "removed no more than the slip carried into the burr",
+            ok: beyond_plane <= bound && outside <= bound,
+            detail: format!(
+                "{beyond_plane:.3} mm³ below the moved plane, {outside:.3} mm³ outside the \
+                 moved prism's allowed region (voxels); bound {bound:.3} mm³: a {:.1} mm burr \
+                 {tol:.3} mm deep, travelling {:.2} mm",
+                radius * 1e3,
+                travel * 1e3
+            ),
+        });
+    } else {
+        r.checks.push(Check {
+            check: "nothing removed outside the moved prism",
+            ok: outside <= super::verdict::NOTHING_MM3,
+            detail: format!("{outside:.3} mm³ outside the prism"),
+        });
+    }
     r.passed = r.checks.iter().all(|k| k.ok);
     Ok(r)
 }

@@ -253,6 +253,10 @@ pub enum LogExpect {
     /// A gate stop with this reason code: the transition to `ProtectiveStop` and
     /// `stop_reason()`.
     GateStop(&'static str),
+    /// [`LogExpect::GateStop`] with any one of these reasons first: when several sensors see
+    /// one event (a slip into the burr: the force at once, the bone monitor a sample later),
+    /// the fastest one stops the arm.
+    GateStopAnyOf(&'static [&'static str]),
     /// A hardware fault (`"robot"`, `"force_sensor"`): the transition to `Fault`, and
     /// `stop_reason()` (`robot_link_fault`, `force_sensor_fault`).
     Fault(&'static str, &'static str),
@@ -289,6 +293,25 @@ impl LogExpect {
                         "stop_reason {}; transition to protective_stop (gate_stop {code}) {}",
                         log.stop_reason.as_deref().unwrap_or("none"),
                         found(t.is_some())
+                    ),
+                )
+            }
+            LogExpect::GateStopAnyOf(codes) => {
+                let first = codes.iter().find(|code| {
+                    log.transition(
+                        Mode::ProtectiveStop,
+                        &serde_json::json!({ "gate_stop": code }),
+                    )
+                    .is_some()
+                        && log.stop_reason.as_deref() == Some(**code)
+                });
+                (
+                    first.is_some(),
+                    format!(
+                        "stop_reason {}; transition to protective_stop (gate_stop any of {}) {}",
+                        log.stop_reason.as_deref().unwrap_or("none"),
+                        codes.join(", "),
+                        found(first.is_some())
                     ),
                 )
             }
@@ -600,7 +623,7 @@ pub fn cut_figures(bones: &[BoneReport]) -> (f64, f64) {
 
 fn short_reason(e: &LogExpect, log: &Log, long: &str) -> String {
     match e {
-        LogExpect::GateStop(_) | LogExpect::Fault(..) => log
+        LogExpect::GateStop(_) | LogExpect::GateStopAnyOf(_) | LogExpect::Fault(..) => log
             .stop_reason
             .clone()
             .unwrap_or_else(|| format!("none logged ({long})")),
