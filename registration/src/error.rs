@@ -94,6 +94,21 @@ pub enum Error {
         /// Points needed.
         min: usize,
     },
+    /// A quick re-registration found the bone farther from the previous registration than it
+    /// follows ([`crate::reregister`]).
+    #[error(
+        "the bone moved {moved_mm:.1} mm / {moved_deg:.1}° from the previous registration, more than a quick re-registration can follow ({max_mm:.1} mm / {max_deg:.1}°): register again from landmarks"
+    )]
+    MovedTooFar {
+        /// The move at the new points' centroid, mm.
+        moved_mm: f64,
+        /// Its rotation, degrees.
+        moved_deg: f64,
+        /// The bound, mm.
+        max_mm: f64,
+        /// The bound, degrees.
+        max_deg: f64,
+    },
     /// A transform read from a file is not rigid.
     #[error("{}: {field}: not a rigid transform: {reason}", path.display())]
     NotRigid {

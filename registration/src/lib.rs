@@ -11,6 +11,8 @@
 //! - [`landmarks`], [`icp`], [`protocol`]: the paper's stages; [`protocol::register`] runs them all.
 //! - [`diagnostics`]: constraint matrix, weakest directions, covariance, predicted TRE.
 //! - [`evaluate`]: the paper's error transformation; [`experiment`]: its Tables 2–4.
+//! - [`reregister`]: the quick re-registration after the bone moved ([`reregister::reregister`],
+//!   from the previous registration and 10–30 new points).
 //! - [`report`], [`itk`]: `INIT.json`/`RESULT.json` and the ITK transform file.
 //! - [`wire`], [`ipc`]: the message and its iceoryx2 publisher, subscriber and liveness monitor.
 //! - [`synthetic`]: generated femur and tibia and a simulated digitizer (tests, benches,
@@ -36,6 +38,7 @@ pub mod landmarks;
 pub mod prepared;
 pub mod protocol;
 pub mod report;
+pub mod reregister;
 pub mod restarts;
 pub mod surface;
 pub mod synthetic;
@@ -43,3 +46,4 @@ pub mod verdict;
 pub mod wire;
 
 pub use error::Error;
+pub use reregister::{QuickOptions, Reregistration, reregister};

@@ -263,6 +263,10 @@ pub struct ResultReport {
     /// The restart scheme (`paper` or `schedule`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub restart_scheme: Option<crate::restarts::Restarts>,
+    /// A quick re-registration's move and bounds (`tka-register reregister`; absent from
+    /// `register`'s results).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reregistration: Option<crate::reregister::ReregistrationReport>,
 }
 
 fn finite_mm(v: f64) -> Option<f64> {
@@ -413,6 +417,7 @@ impl ResultReport {
             warnings: r.warnings.clone(),
             validity: None,
             restart_scheme: Some(r.restart_scheme),
+            reregistration: None,
         }
     }
 
@@ -420,6 +425,15 @@ impl ResultReport {
     pub fn with_verdict(mut self, verdict: &crate::verdict::Verdict) -> ResultReport {
         self.valid = verdict.valid;
         self.validity = Some(verdict.clone());
+        self
+    }
+
+    /// Adds a quick re-registration's `reregistration` object.
+    pub fn with_reregistration(
+        mut self,
+        r: crate::reregister::ReregistrationReport,
+    ) -> ResultReport {
+        self.reregistration = Some(r);
         self
     }
 

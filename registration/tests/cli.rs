@@ -420,3 +420,119 @@ fn a_prepared_model_registers_exactly_as_its_source() {
         "{stderr}"
     );
 }
+
+/// `points` moved by `mm` along x and `deg` about z through their centroid, written as CSV.
+fn moved_points(points: &[[f64; 3]], mm: f64, deg: f64, path: &Path) {
+    let n = points.len() as f64;
+    let c = points.iter().fold([0.0; 3], |a, p| {
+        [a[0] + p[0] / n, a[1] + p[1] / n, a[2] + p[2] / n]
+    });
+    let (s, co) = deg.to_radians().sin_cos();
+    let mut text = String::from("x,y,z\n");
+    for p in points {
+        let (x, y) = (p[0] - c[0], p[1] - c[1]);
+        let q = [c[0] + co * x - s * y + mm, c[1] + s * x + co * y, p[2]];
+        text.push_str(&format!("{},{},{}\n", q[0], q[1], q[2]));
+    }
+    std::fs::write(path, text).unwrap();
+}
+
+fn read_csv(path: &Path) -> Vec<[f64; 3]> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .filter_map(|l| {
+            let v: Vec<f64> = l.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+            (v.len() == 3).then(|| [v[0], v[1], v[2]])
+        })
+        .collect()
+}
+
+#[test]
+fn reregister_writes_the_result_with_the_move_and_refuses_what_it_cannot_follow() {
+    let dir = scratch("reregister");
+    synthetic(&dir, "femur");
+    let first = dir.join("result.json");
+    let mut args = landmarks(&dir);
+    args.extend(["--out".into(), first.display().to_string()]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = register(&dir, &args);
+    assert!(out.status.success(), "{}", text(&out).1);
+    // 30 of the digitized points (every 6th: spread over the bone), moved 1 mm / 0.5°.
+    let points: Vec<[f64; 3]> = read_csv(&dir.join("femur-data.csv"))
+        .into_iter()
+        .step_by(6)
+        .take(30)
+        .collect();
+    let reregister = |data: &Path, out: &Path| {
+        bin()
+            .arg("reregister")
+            .arg("--model")
+            .arg(dir.join("femur.ply"))
+            .arg("--previous")
+            .arg(&first)
+            .arg("--data")
+            .arg(data)
+            .arg("--targets")
+            .arg(dir.join("femur-targets.csv"))
+            .arg("--out")
+            .arg(out)
+            // The generated model is the bone: with the default 0.4 mm CT error, 30 points
+            // predict 1.1 mm at these targets and are refused (docs/registration.md).
+            .args(["--model-error-mm", "0"])
+            .output()
+            .unwrap()
+    };
+    let new = dir.join("new.csv");
+    moved_points(&points, 1.0, 0.5, &new);
+    let rr_json = dir.join("rr.json");
+    let out = reregister(&new, &rr_json);
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.contains("the bone moved"), "{stdout}");
+    let r = json(&rr_json);
+    // The schema of `register`…
+    for field in [
+        "model_from_data",
+        "robot_from_ct",
+        "rms_mm",
+        "timing_ms",
+        "diagnostics",
+        "validity",
+        "valid",
+    ] {
+        assert!(r.get(field).is_some(), "no \"{field}\" in the result");
+    }
+    assert_eq!(r["valid"], true, "{:#}", r["validity"]);
+    // …and the move.
+    let m = &r["reregistration"];
+    assert_eq!(m["previous"], first.display().to_string());
+    assert_eq!(m["points"], 30);
+    let moved_mm = m["moved_mm"].as_f64().unwrap();
+    let moved_deg = m["moved_deg"].as_f64().unwrap();
+    assert!(
+        (moved_mm - 1.0).abs() < 0.3 && (moved_deg - 0.5).abs() < 0.3,
+        "{m:#}"
+    );
+    assert!(m["moved_at_targets_mm"].as_f64().unwrap() > 0.5, "{m:#}");
+    assert_eq!(m["max_move_mm"], 10.0);
+    assert!(m["moved_from_registered"].as_array().unwrap().len() == 4);
+    assert!(r["timing_ms"]["total"].as_f64().unwrap() > 0.0);
+
+    // 20 mm: refused (exit code 3), the move named.
+    moved_points(&points, 20.0, 0.5, &new);
+    let out = reregister(&new, &dir.join("far.json"));
+    let (_, stderr) = text(&out);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    assert!(
+        stderr.contains("register again from landmarks") && stderr.contains("mm"),
+        "{stderr}"
+    );
+    // 9 points: bad input (exit code 2), the count named.
+    moved_points(&points[..9], 1.0, 0.5, &new);
+    let out = reregister(&new, &dir.join("few.json"));
+    let (_, stderr) = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("9 data points"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -17,6 +17,9 @@ pub struct Cli {
 pub enum Command {
     /// Register a model to digitized data; optionally publish the result to the controller.
     Register(Box<RegisterArgs>),
+    /// Re-register quickly after the bone moved: from the previous RESULT.json and 10–30 new
+    /// points; refused beyond --max-move-mm / --max-move-deg.
+    Reregister(Box<ReregisterArgs>),
     /// Compare a result with the true registration (the paper's error transformation).
     Evaluate(EvaluateArgs),
     /// Reproduce the paper's Tables 2–4 and the plain-ICP vs protocol success rates.
@@ -201,6 +204,20 @@ pub struct RegisterArgs {
     /// Seed of the restart directions (same inputs and seed → identical output).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// The verification, the targets and the frame of the result.
+    #[command(flatten)]
+    pub judge: JudgeArgs,
+    /// Publishing to the controller.
+    #[command(flatten)]
+    pub publishing: PublishArgs,
+    /// Protocol settings.
+    #[command(flatten)]
+    pub protocol: ProtocolArgs,
+}
+
+/// What a result is judged against and reported in: shared by `register` and `reregister`.
+#[derive(Debug, Clone, Args)]
+pub struct JudgeArgs {
     /// Verification points (CSV/XYZ, mm, data frame): their distance to the model is reported.
     #[arg(long)]
     pub check_points: Option<PathBuf>,
@@ -219,6 +236,11 @@ pub struct RegisterArgs {
     /// the model surface, mm.
     #[arg(long, default_value_t = 1.0)]
     pub check_point_tolerance_mm: f64,
+}
+
+/// `--publish` and its settings: shared by `register` and `reregister`.
+#[derive(Debug, Clone, Args)]
+pub struct PublishArgs {
     /// Publish the result over iceoryx2 and stay up, sending heartbeats, until SIGINT/SIGTERM.
     #[arg(long)]
     pub publish: bool,
@@ -237,7 +259,51 @@ pub struct RegisterArgs {
     /// iceoryx2 file prefix (test isolation; also TKA_IPC_PREFIX).
     #[arg(long, requires = "ipc_root")]
     pub ipc_prefix: Option<String>,
-    /// Protocol settings.
+}
+
+/// `tka-register reregister`.
+#[derive(Debug, Clone, Args)]
+pub struct ReregisterArgs {
+    /// The CT bone model the previous registration used (or its prepared `.tkam`).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// The previous RESULT.json (of `register` or `reregister`): its `robot_from_ct` is the
+    /// start.
+    #[arg(long)]
+    pub previous: PathBuf,
+    /// The new points (CSV/XYZ, mm): at least 10, on bone the cut has not removed.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Write the result here (JSON, the schema of `register` plus `reregistration`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Seed of the restart directions.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Largest move followed, mm at the new points' centroid; beyond it: refused.
+    #[arg(long, default_value_t = 10.0)]
+    pub max_move_mm: f64,
+    /// Largest rotation followed, degrees; beyond it: refused.
+    #[arg(long, default_value_t = 5.0)]
+    pub max_move_deg: f64,
+    /// The bone monitor's displacement since the previous registration: JSON with
+    /// "moved_from_registered" (4×4, mm, robot frame). The start is the previous registration
+    /// moved by it, and the result must agree with it.
+    #[arg(long)]
+    pub monitor: Option<PathBuf>,
+    /// The result must agree with --monitor within this, mm at the new points' centroid.
+    #[arg(long, default_value_t = 1.0)]
+    pub monitor_tolerance_mm: f64,
+    /// …and within this angle, degrees.
+    #[arg(long, default_value_t = 1.0)]
+    pub monitor_tolerance_deg: f64,
+    /// The verification, the targets and the frame of the result.
+    #[command(flatten)]
+    pub judge: JudgeArgs,
+    /// Publishing to the controller.
+    #[command(flatten)]
+    pub publishing: PublishArgs,
+    /// Protocol settings (the restart schedule is the quick one: its 20° level only).
     #[command(flatten)]
     pub protocol: ProtocolArgs,
 }
@@ -415,7 +481,7 @@ impl ProtocolArgs {
     }
 }
 
-impl RegisterArgs {
+impl JudgeArgs {
     /// The verdict's thresholds these arguments describe.
     pub fn criteria(&self) -> Result<registration::verdict::Criteria, registration::Error> {
         for (name, v) in [

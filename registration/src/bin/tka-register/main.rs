@@ -3,18 +3,23 @@
 //! before surgery, and publishes the result to the controller over iceoryx2.
 //!
 //! Bad input ends the program with a one-line reason on stderr and exit code 2; a failure of
-//! the machinery (iceoryx2, a degenerate computation) with exit code 1.
+//! the machinery (iceoryx2, a degenerate computation) with exit code 1; a re-registration
+//! refused (the bone moved beyond the bounds, or the verdict refused it) with exit code 3.
 
 mod args;
 mod evaluate_cmd;
 mod experiment_cmd;
 mod prepare_cmd;
 mod register_cmd;
+mod reregister_cmd;
 mod synthetic_cmd;
 
 use clap::Parser;
 use registration::Error;
 use std::process::ExitCode;
+
+/// Exit code of a refused re-registration.
+const REFUSED: u8 = 3;
 
 fn main() -> ExitCode {
     // Output piped into `head` and the like: end quietly on a closed pipe, as Unix tools do,
@@ -24,20 +29,24 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = args::Cli::parse();
+    let accepted = |r: Result<(), Error>| r.map(|()| true);
     let result = match cli.command {
-        args::Command::Register(a) => register_cmd::run(&a),
-        args::Command::Evaluate(a) => evaluate_cmd::run(&a),
-        args::Command::Experiment(a) => experiment_cmd::run(&a),
-        args::Command::Synthetic(a) => synthetic_cmd::run(&a),
-        args::Command::Prepare(a) => prepare_cmd::run(&a),
+        args::Command::Register(a) => accepted(register_cmd::run(&a)),
+        args::Command::Reregister(a) => reregister_cmd::run(&a),
+        args::Command::Evaluate(a) => accepted(evaluate_cmd::run(&a)),
+        args::Command::Experiment(a) => accepted(experiment_cmd::run(&a)),
+        args::Command::Synthetic(a) => accepted(synthetic_cmd::run(&a)),
+        args::Command::Prepare(a) => accepted(prepare_cmd::run(&a)),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(REFUSED),
         Err(e) => {
             let line = e.to_string().replace('\n', " ");
             eprintln!("tka-register: error: {line}");
             match e {
                 Error::Ipc(_) | Error::Degenerate(_) => ExitCode::from(1),
+                Error::MovedTooFar { .. } => ExitCode::from(REFUSED),
                 _ => ExitCode::from(2),
             }
         }

@@ -1,38 +1,98 @@
 //! `tka-register register`: read the files, run the protocol, report, and optionally publish.
+//! The pieces `reregister` shares with it (the model, the judging inputs, the summary, the
+//! publishing) are `pub(crate)` here: one code path for both.
 
-use crate::args::{RegisterArgs, SpaceArg, bone_of};
+use crate::args::{JudgeArgs, PublishArgs, RegisterArgs, SpaceArg, bone_of};
+use nalgebra::{Isometry3, Point3};
 use registration::io::{read_model, read_points};
 use registration::ipc::{self, Isolation, Publisher, Stop};
 use registration::prepared::{is_prepared, read_prepared};
 use registration::protocol::{Init, Registration, check_point_distances, register};
 use registration::report::{ReportContext, ResultReport, read_init, read_transform};
 use registration::surface::Surface;
-use registration::wire::{RegistrationSummary, model_identity};
+use registration::wire::{Bone, ModelId, RegistrationSummary, model_identity};
 use registration::{Error, itk};
+use std::path::Path;
 use std::time::Instant;
 
 /// The model as given: a file to build the surface of, or a prepared model.
-enum ModelInput {
+pub(crate) enum ModelInput {
     File(registration::io::Model),
     Prepared(Box<registration::prepared::Prepared>),
+}
+
+impl ModelInput {
+    /// Reads `path`: a prepared model (with its surface and its source's identity) or a model
+    /// file.
+    pub(crate) fn read(path: &Path) -> Result<ModelInput, Error> {
+        Ok(if is_prepared(path) {
+            ModelInput::Prepared(Box::new(read_prepared(path)?))
+        } else {
+            ModelInput::File(read_model(path)?)
+        })
+    }
+
+    /// The surface, and the identity a prepared model carries (`None`: hash the file).
+    pub(crate) fn surface(self) -> Result<(Surface, Option<ModelId>), Error> {
+        Ok(match self {
+            ModelInput::Prepared(p) => (p.surface, Some(p.source.model_id())),
+            ModelInput::File(m) => (Surface::new(&m)?, None),
+        })
+    }
+}
+
+/// The files of [`JudgeArgs`], read (metres).
+pub(crate) struct JudgeInputs {
+    pub check_points: Option<Vec<Point3<f64>>>,
+    pub targets: Option<Vec<Point3<f64>>>,
+    pub robot_from_data: Option<Isometry3<f64>>,
+}
+
+impl JudgeInputs {
+    pub(crate) fn read(a: &JudgeArgs) -> Result<JudgeInputs, Error> {
+        Ok(JudgeInputs {
+            check_points: a.check_points.as_deref().map(read_points).transpose()?,
+            targets: a.targets.as_deref().map(read_points).transpose()?,
+            robot_from_data: a
+                .robot_from_data
+                .as_deref()
+                .map(|p| read_transform(p, "robot_from_data"))
+                .transpose()?,
+        })
+    }
+
+    /// What the predicted TRE is computed over, and its label.
+    pub(crate) fn targets<'a>(
+        &'a self,
+        a: &JudgeArgs,
+        surface: &'a Surface,
+    ) -> (&'a [Point3<f64>], String) {
+        (
+            self.targets.as_deref().unwrap_or(surface.points()),
+            a.targets
+                .as_ref()
+                .map_or("model vertices".to_string(), |p| p.display().to_string()),
+        )
+    }
+}
+
+/// The bone `--publish` needs, checked before the work.
+pub(crate) fn publish_bone(p: &PublishArgs, model: &Path) -> Result<Option<Bone>, Error> {
+    Ok(if p.publish {
+        Some(bone_of(p.bone, model)?)
+    } else {
+        p.bone.map(|b| b.bone())
+    })
 }
 
 /// Runs the subcommand.
 pub fn run(a: &RegisterArgs) -> Result<(), Error> {
     let t_load = Instant::now();
     // Validate the publishing options before the work.
-    let bone = if a.publish {
-        Some(bone_of(a.bone, &a.model)?)
-    } else {
-        a.bone.map(|b| b.bone())
-    };
+    let bone = publish_bone(&a.publishing, &a.model)?;
     // A prepared model is read with its surface (and names its source); a model file's
     // surface is built below.
-    let model = if is_prepared(&a.model) {
-        ModelInput::Prepared(Box::new(read_prepared(&a.model)?))
-    } else {
-        ModelInput::File(read_model(&a.model)?)
-    };
+    let model = ModelInput::read(&a.model)?;
     let data = read_points(&a.data)?;
     let init = match (&a.model_landmarks, &a.data_landmarks, &a.init) {
         (Some(lm), Some(ld), _) => Init::Landmarks {
@@ -46,33 +106,21 @@ pub fn run(a: &RegisterArgs) -> Result<(), Error> {
             ));
         }
     };
-    let check_points = a.check_points.as_deref().map(read_points).transpose()?;
-    let targets = a.targets.as_deref().map(read_points).transpose()?;
-    let robot_from_data = a
-        .robot_from_data
-        .as_deref()
-        .map(|p| read_transform(p, "robot_from_data"))
-        .transpose()?;
+    let inputs = JudgeInputs::read(&a.judge)?;
     let load_s = t_load.elapsed().as_secs_f64();
 
     let t_surface = Instant::now();
-    let (surface, identity) = match model {
-        ModelInput::Prepared(p) => (p.surface, Some(p.source.model_id())),
-        ModelInput::File(m) => (Surface::new(&m)?, None),
-    };
+    let (surface, identity) = model.surface()?;
     let surface_s = t_surface.elapsed().as_secs_f64();
     let options = a.protocol.options(surface.has_mesh(), a.seed)?;
-    let criteria = a.criteria()?;
+    let criteria = a.judge.criteria()?;
     let mut reg = register(&surface, &data, &init, &options)?;
 
-    let checks = check_points
+    let checks = inputs
+        .check_points
         .as_ref()
         .map(|c| check_point_distances(&surface, c, &reg.model_from_data));
-    let targets_label = a
-        .targets
-        .as_ref()
-        .map_or("model vertices".to_string(), |p| p.display().to_string());
-    let target_points = targets.as_deref().unwrap_or(surface.points());
+    let (target_points, targets_label) = inputs.targets(&a.judge, &surface);
     let verdict = registration::verdict::judge(&reg, checks.as_deref(), &criteria);
     reg.warnings.extend(verdict.reasons.iter().cloned());
     let valid = verdict.valid;
@@ -85,8 +133,8 @@ pub fn run(a: &RegisterArgs) -> Result<(), Error> {
             normals: surface.normal_source(),
             targets: target_points,
             targets_label,
-            list_targets: targets.is_some(),
-            robot_from_data,
+            list_targets: inputs.targets.is_some(),
+            robot_from_data: inputs.robot_from_data,
             check_points: checks,
             load_s,
             surface_s,
@@ -105,44 +153,75 @@ pub fn run(a: &RegisterArgs) -> Result<(), Error> {
         };
         itk::write_itk(path, &reg.model_from_data, space)?;
     }
-    print_summary(a, &reg, &report, surface.len());
+    print_summary(&a.model, &a.data, &reg, &report, surface.len());
 
-    if a.publish {
-        let bone = bone.ok_or_else(|| Error::Usage("--publish needs a bone".into()))?;
-        let robot_from_ct = robot_from_data.map_or(reg.model_from_data.inverse(), |rd| {
-            rd * reg.model_from_data.inverse()
-        });
-        let summary = RegistrationSummary {
+    if a.publishing.publish {
+        publish(
+            &a.publishing,
             bone,
-            // What was registered: the controller refuses a registration of a model other
-            // than its plan's.
-            model: match identity {
-                Some(id) => id,
-                None => model_identity(&a.model)?,
-            },
-            robot_from_ct,
-            rms_m: reg.rms,
-            weakest_constraint: reg.diagnostics.weakest_constraint,
-            predicted_tre_m: report
-                .diagnostics
-                .predicted_tre_mm
-                .max
-                .map_or(f64::MAX, |v| v / 1000.0),
-            inliers: reg.inliers as u32,
-            outliers: reg.outliers.len() as u32,
+            &a.model,
+            identity,
+            &reg,
+            &report,
+            inputs.robot_from_data,
             valid,
-        };
-        publish(a, &summary)?;
+        )?;
     }
     Ok(())
 }
 
-fn print_summary(a: &RegisterArgs, r: &Registration, report: &ResultReport, model_points: usize) {
+/// Publishes `reg` to the controller and stays up until SIGINT/SIGTERM (`--publish`).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn publish(
+    p: &PublishArgs,
+    bone: Option<Bone>,
+    model: &Path,
+    identity: Option<ModelId>,
+    reg: &Registration,
+    report: &ResultReport,
+    robot_from_data: Option<Isometry3<f64>>,
+    valid: bool,
+) -> Result<(), Error> {
+    let bone = bone.ok_or_else(|| Error::Usage("--publish needs a bone".into()))?;
+    let robot_from_ct = robot_from_data.map_or(reg.model_from_data.inverse(), |rd| {
+        rd * reg.model_from_data.inverse()
+    });
+    let summary = RegistrationSummary {
+        bone,
+        // What was registered: the controller refuses a registration of a model other
+        // than its plan's.
+        model: match identity {
+            Some(id) => id,
+            None => model_identity(model)?,
+        },
+        robot_from_ct,
+        rms_m: reg.rms,
+        weakest_constraint: reg.diagnostics.weakest_constraint,
+        predicted_tre_m: report
+            .diagnostics
+            .predicted_tre_mm
+            .max
+            .map_or(f64::MAX, |v| v / 1000.0),
+        inliers: reg.inliers as u32,
+        outliers: reg.outliers.len() as u32,
+        valid,
+    };
+    run_publisher(p, &summary)
+}
+
+/// The summary on stdout.
+pub(crate) fn print_summary(
+    model: &Path,
+    data: &Path,
+    r: &Registration,
+    report: &ResultReport,
+    model_points: usize,
+) {
     println!(
         "tka-register: {} ({} points) <- {} ({} points), {} / {}",
-        a.model.display(),
+        model.display(),
         model_points,
-        a.data.display(),
+        data.display(),
         r.distances.len(),
         serde_json::to_value(report.metric)
             .ok()
@@ -193,7 +272,7 @@ fn print_summary(a: &RegisterArgs, r: &Registration, report: &ResultReport, mode
     println!("  valid: {}", report.valid);
 }
 
-fn publish(a: &RegisterArgs, summary: &RegistrationSummary) -> Result<(), Error> {
+fn run_publisher(a: &PublishArgs, summary: &RegistrationSummary) -> Result<(), Error> {
     registration_log_level();
     let isolation = match (&a.ipc_root, &a.ipc_prefix) {
         (Some(root), Some(prefix)) => Some(Isolation {
