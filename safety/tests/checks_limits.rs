@@ -423,6 +423,57 @@ mod cut_plane {
     }
 }
 
+/// A burr already beyond the plane (a bone that slipped into it, then registered again):
+/// automatic motion may take it back out, never deeper (the margin is how much it improved).
+mod beyond_the_plane {
+    use super::*;
+    // Burr centre 0.8 mm below where the plane's tolerance ends.
+    const DEEP: Joints = [0.4, 0.0, 0.1 + 0.003 - 0.0001 - 0.0008, 0.0, 0.0, 0.0];
+
+    #[test]
+    fn automatic_motion_rises_out_through_the_tolerance_but_never_sinks() {
+        let c = test_cut(1);
+        let mut rig = rig_at(gantry_config(), DEEP);
+        let d = step(&mut rig, MotionContext::Cutting(&c), xyz(0.0, 0.0, -1e-6));
+        assert_stop(&d, Reason::CutPlane);
+        let mut rig = rig_at(gantry_config(), DEEP);
+        let d = step(&mut rig, MotionContext::Cutting(&c), xyz(2e-6, 0.0, 0.0));
+        assert_clear(&d, Reason::CutPlane);
+        // Up at 2 mm/s until well above the tolerance: never stopped on the way.
+        let mut rig = rig_at(gantry_config(), DEEP);
+        for k in 0..600 {
+            let d = step(&mut rig, MotionContext::Cutting(&c), xyz(0.0, 0.0, 2e-6));
+            assert_clear(&d, Reason::CutPlane);
+            assert!(!d.outcome.is_stop(), "cycle {k}: {d:?}");
+        }
+        assert!(rig.burr().z > 0.1 + 0.003, "{}", rig.burr().z);
+    }
+
+    #[test]
+    fn the_measured_burr_a_servo_lag_behind_is_not_stopped_where_the_released_one_crosses_in() {
+        let c = test_cut(1);
+        let mut rig = rig_at(gantry_config(), DEEP);
+        for k in 0..600 {
+            let q = rig.offset(xyz(0.0, 0.0, 2e-6));
+            let mut i = rig.input(MotionContext::Cutting(&c), q);
+            // The arm 20 µm behind (below) the released setpoint.
+            i.q_measured_rad = rig.offset(xyz(0.0, 0.0, -20e-6));
+            let d = rig.step(&i).decision;
+            assert!(
+                !d.active.contains(Reason::MeasuredBeyondConstraint) && !d.outcome.is_stop(),
+                "cycle {k}: {d:?}"
+            );
+        }
+        // Deeper than the released burr by more than the tolerance is still a stop.
+        let mut rig = rig_at(gantry_config(), DEEP);
+        let q = rig.offset(xyz(0.0, 0.0, 2e-6));
+        let mut i = rig.input(MotionContext::Cutting(&c), q);
+        i.q_measured_rad = rig.offset(xyz(0.0, 0.0, -0.15e-3));
+        let d = rig.step(&i).decision;
+        assert!(d.active.contains(Reason::MeasuredBeyondConstraint), "{d:?}");
+    }
+}
+
 mod cut_boundary {
     use super::*;
     // Burr centre 2.9 mm − 1 µm inside the +x edge: its surface 99 µm beyond, inside tolerance.

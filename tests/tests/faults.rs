@@ -214,3 +214,51 @@ fn the_whole_job_rides_through_this_machines_late_wake_ups() {
     check_ok(&r, "the trace skips deadlines");
     assert!(r.max_overcut_mm <= 0.1, "{}", r.max_overcut_mm);
 }
+
+/// The finished planes of a bone-motion scenario after its recovery, against the moved bone.
+fn finished_within_goal(r: &FaultResult) {
+    let a = r.recovery.as_ref().expect("a recovery");
+    assert!(a.done, "{}", tests::describe(r));
+    for (plane, mm, deg) in &a.planes {
+        assert!(
+            mm.is_some_and(|e| e <= 1.0) && deg.is_some_and(|e| e <= 1.0),
+            "{plane}: {mm:?} mm, {deg:?}°"
+        );
+    }
+}
+
+#[test]
+fn a_slip_into_the_burr_mid_finishing_stops_in_50_ms_then_is_re_registered_and_finished() {
+    let r = passed(Fault::BoneSlip1Finishing);
+    assert_eq!(r.expected_reaction, Reaction::StopCat1);
+    assert!(r.stop_ms.is_some_and(|s| s <= 50.0), "{:?}", r.stop_ms);
+    // The slip carried 0.8 mm of bone into the spinning burr: measured, not hidden.
+    assert!(r.max_overcut_mm > 0.5, "{}", r.max_overcut_mm);
+    check_ok(&r, "bone motion latched");
+    check_ok(&r, "re-registered, accepted, resumed, done");
+    finished_within_goal(&r);
+}
+
+#[test]
+fn a_slip_during_a_rapid_stops_and_the_job_resumes_on_the_new_registration() {
+    let r = passed(Fault::BoneSlip3Rapid);
+    assert_eq!(r.reason, "bone_motion");
+    finished_within_goal(&r);
+}
+
+#[test]
+fn a_creep_is_stopped_at_the_threshold_and_recovered_once_the_fixation_is_tightened() {
+    let r = passed(Fault::BoneCreep);
+    assert_eq!(r.reason, "bone_motion");
+    let rec = &r.recovery.as_ref().unwrap().recovery;
+    assert!(rec.true_move_mm > 0.25, "{rec:?}");
+    finished_within_goal(&r);
+}
+
+#[test]
+fn a_monitor_dropout_stops_and_the_bone_is_registered_again_before_cutting_on() {
+    let r = passed(Fault::BoneMonitorDropout);
+    assert_eq!(r.reason, "bone_motion_monitor_stale");
+    assert_eq!(r.expected_reaction, Reaction::StopCat2);
+    finished_within_goal(&r);
+}

@@ -193,7 +193,11 @@ impl Gate {
             if *c == f64::INFINITY {
                 continue;
             }
-            let threshold = if *c_rel >= -tol { -tol } else { c_rel - tol };
+            // The tolerance about the released burr, or about the limit when the released burr
+            // is inside it: continuous, so that a burr rising back in (a retreat from below a
+            // moved plane) is not stopped where the released burr crosses the tolerance and
+            // the measured one, a servo lag behind, has not yet.
+            let threshold = c_rel.min(0.0) - tol;
             // NaN (not expected: the measurement is checked finite) counts as a violation.
             r.insert_if(c.is_nan() || *c < threshold, reason);
         }

@@ -154,10 +154,14 @@ impl Gate {
         ]
     }
 
-    /// Per-limit margins of `now` (≥ 0 passes): the clearance beyond the limit's threshold; in
-    /// jog also how much it improved on `before`, so that the surgeon can always guide the burr
-    /// back in. Returns the violated limits and the smallest margin.
-    fn margins(&self, now: &Clearances, before: &Clearances, jog: bool) -> (ReasonSet, f64) {
+    /// Per-limit margins of `now` (≥ 0 passes): the clearance beyond the limit's threshold, or
+    /// how much it improved on `before` where that is more: a burr that finds itself beyond a
+    /// limit can always move back in, never deeper — the surgeon guiding it back in jog, and
+    /// in automatic motion the burr a slipping bone carried below its moved plane, leaving
+    /// along the rejoin path once the bone is registered again. (Before the burr is beyond a
+    /// limit, the improvement is never the larger margin.) Returns the violated limits and
+    /// the smallest margin.
+    fn margins(&self, now: &Clearances, before: &Clearances) -> (ReasonSet, f64) {
         let tol = self.cfg.cut_tolerance_m;
         let mut r = ReasonSet::EMPTY;
         let mut least = f64::INFINITY;
@@ -173,7 +177,7 @@ impl Gate {
                 continue;
             }
             let mut m = n - threshold;
-            if jog && n - b > m {
+            if n - b > m {
                 m = n - b;
             }
             // NaN (not expected: inputs are checked finite) counts as a violation.
@@ -249,7 +253,7 @@ impl Gate {
         e.scalable
             .insert_if(e.speed_ratio > 1.0 + SLACK, Reason::TcpSpeedLimit);
         let now = self.clearances(&p, geo);
-        e.stop = e.stop.union(self.margins(&now, before, jog).0);
+        e.stop = e.stop.union(self.margins(&now, before).0);
         e.clear = now;
 
         let t_stop = (0..JOINTS)
@@ -266,7 +270,7 @@ impl Gate {
                 return e;
             }
             let at_stop = self.clearances(&pb.translation.vector, geo);
-            let (bad, margin) = self.margins(&at_stop, before, jog);
+            let (bad, margin) = self.margins(&at_stop, before);
             e.brake_margin = margin;
             e.scalable
                 .insert_if(!bad.is_empty(), Reason::BrakingDistance);
@@ -348,13 +352,9 @@ impl Gate {
         let lo = lo.min(hi);
 
         let jog = input.context.is_jog();
-        // Where the last released burr was: only jog compares with it ("no further out"), and
-        // the braking search starts from it; computed when needed.
-        let before = if jog {
-            self.clearances(&self.pose_prev.translation.vector, geo)
-        } else {
-            Clearances::NONE
-        };
+        // Where the last released burr was: a burr beyond a limit may move no further out
+        // ([`Gate::margins`]), and the braking search starts from it.
+        let before = self.clearances(&self.pose_prev.translation.vector, geo);
         let e_hi = self.evaluate(hi, &d, input, dt, kin, geo, &before);
         if !e_hi.stop.is_empty() {
             return Err(e_hi.stop);
@@ -436,7 +436,7 @@ impl Gate {
         } else {
             self.clearances(&self.pose_prev.translation.vector, geo)
         };
-        let (mut a, mut ma) = (0.0, self.margins(&start, &start, jog).1);
+        let (mut a, mut ma) = (0.0, self.margins(&start, &start).1);
         let (mut b, mut mb) = (hi + k * hi * hi, margin_hi);
         if !(ma >= 0.0 && mb < 0.0 && b > 0.0) {
             return 0.0;
@@ -453,7 +453,7 @@ impl Gate {
                 break;
             }
             let m = self
-                .margins(&self.clearances(&pose.translation.vector, geo), before, jog)
+                .margins(&self.clearances(&pose.translation.vector, geo), before)
                 .1;
             if m >= 0.0 {
                 (a, ma) = (lam, m);

@@ -504,6 +504,24 @@ impl MotionState {
         elastic * moving * settled
     }
 
+    /// The fixation of bone `bone` tightened again at `now_ns`: a creep under way stops where
+    /// it is (a slip runs its few milliseconds out; the monitor's own faults are not the
+    /// bone's).
+    pub fn refix(&mut self, bone: usize, now_ns: u64) {
+        for e in &mut self.events {
+            let (Some(t0), Some(b)) = (e.started_ns, e.bone) else {
+                continue;
+            };
+            if b != bone || e.settled {
+                continue;
+            }
+            if let EventKind::Creep { duration_ns, .. } = &mut e.event.kind {
+                *duration_ns = now_ns.saturating_sub(t0).min(*duration_ns).max(1);
+            }
+        }
+        self.displacement(bone, now_ns);
+    }
+
     /// The monitor's faults at `now_ns`: a dropout, and the false displacement of a noise
     /// spike, on bone `bone`.
     pub fn monitor_faults(&self, bone: usize, now_ns: u64) -> (bool, Vector3<f64>) {

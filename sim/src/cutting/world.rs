@@ -173,6 +173,14 @@ impl World {
         }
     }
 
+    /// The surgeon tightens bone `index`'s fixation again at `now_ns` (before re-registering
+    /// it): a creep under way stops.
+    pub fn refix_bone(&mut self, index: usize, now_ns: u64) {
+        if let Some(m) = self.motion.as_mut() {
+            m.refix(index, now_ns);
+        }
+    }
+
     /// Starts the script's event `index` now (a scenario's own moment: the fault campaign
     /// fires its slips mid-cut); false when there is no such event or it already started.
     pub fn fire_bone_event(&mut self, index: usize, now_ns: u64) -> bool {

@@ -58,7 +58,7 @@ use super::job::GivenRegistration;
 use super::rig::{HardwareParams, Theatre};
 use crate::error::Error;
 
-pub use verdict::{Check, FaultResult, Reaction};
+pub use verdict::{AfterRecovery, Check, FaultResult, Reaction};
 
 /// The faults of the campaign.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]

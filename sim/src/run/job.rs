@@ -10,14 +10,14 @@ use std::time::Instant;
 
 use controller::app::runner::DelayableClock;
 use controller::app::{
-    Controller, Io, LoopHooks, LoopLimits, LoopReport, StepReport, plan_bone, run_loop,
+    Controller, Io, LoopHooks, LoopLimits, LoopReport, PlannedBone, StepReport, plan_bone, run_loop,
 };
 use controller::kinematics::Puma560;
 use controller::modes::{Mode, OperatorCommand};
 use controller::registration_intake::FixedRegistrations;
 use controller::rt::StepClock;
 use controller::telemetry::{self, Telemetry};
-use crossbeam_channel::{Receiver, bounded};
+use crossbeam_channel::{Receiver, Sender, bounded};
 use nalgebra::Isometry3;
 use registration::wire::{Bone, ModelId, PublisherId, RegistrationMsg, RegistrationSummary};
 use serde::Serialize;
@@ -383,9 +383,23 @@ pub fn run_job_on<H: JobHooks, C: DelayableClock>(
     given: &[GivenRegistration],
     opts: &JobOptions,
     hooks: &mut H,
-    mut clock: C,
+    clock: C,
 ) -> Result<JobOutcome, Error> {
-    let (planned_tx, inbox) = bounded(8);
+    run_job_with_inbox(theatre, true_poses, given, opts, hooks, clock, bounded(8))
+}
+
+/// [`run_job_on`] with the loop's inbox of planned bones given: the hooks keep a sender to
+/// hand the loop a bone planned for a new registration, as the session's planner does
+/// ([`crate::run::recovery::InProcess`]).
+pub fn run_job_with_inbox<H: JobHooks, C: DelayableClock>(
+    theatre: &Theatre,
+    true_poses: &[Isometry3<f64>],
+    given: &[GivenRegistration],
+    opts: &JobOptions,
+    hooks: &mut H,
+    mut clock: C,
+    (planned_tx, inbox): (Sender<Box<PlannedBone>>, Receiver<Box<PlannedBone>>),
+) -> Result<JobOutcome, Error> {
     let (recycle, recycled) = bounded(8);
     let mut regs = FixedRegistrations::new();
     let mut q0 = None;

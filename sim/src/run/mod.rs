@@ -11,6 +11,7 @@ pub mod devices;
 pub mod faults;
 pub mod job;
 pub mod jog;
+pub mod recovery;
 pub mod rig;
 pub mod surgery;
 pub mod surgery_html;

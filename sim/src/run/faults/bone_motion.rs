@@ -16,19 +16,31 @@
 use nalgebra::{Point3, Vector3};
 use safety::Reason;
 
-use super::cutting::{gate_stop, horizon_s, mid_cut, run_in_process};
-use super::probe::{ReadyFn, Script};
-use super::verdict::{Check, FaultResult, LogExpect, Reaction, assess, cut_figures};
+use std::cell::RefCell;
+use std::rc::Rc;
+
+use super::cutting::{Run, gate_stop, horizon_s, mid_cut, run_probed_with_inbox};
+use super::probe::{Measure, ReadyFn, Script};
+use super::verdict::{AfterRecovery, Check, FaultResult, LogExpect, Reaction, assess, cut_figures};
 use super::{Campaign, Fault};
 use crate::cutting::motion::{EventKind, Trigger};
 use crate::cutting::{MotionEvent, MotionScript};
+use crate::digitizer::DigitizerConfig;
 use crate::error::Error;
+use crate::evaluate::{BoneReport, EvalParams};
+use crate::run::recovery::{InProcess, Recovery, RecoveryBone};
 use crate::run::rig::Theatre;
 use controller::modes::Mode;
 use controller::registration_intake::FixedRegistrations;
 
 /// The issue's goal: burr at rest within this of a slip in the finishing pass, s.
 pub const SLIP_TO_REST_S: f64 = 0.050;
+
+/// What the probe measured and the cut as it was once the arm stood still after the stop.
+type AtStop = (Measure, Vec<BoneReport>);
+
+/// The recovery gives up this long after the injection, s (simulated).
+const RECOVERY_GIVE_UP_S: f64 = 600.0;
 
 /// Where the scenario fires its event.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -171,7 +183,7 @@ fn run(
     if slip {
         e.log = LogExpect::GateStopAnyOf(SLIP_STOPS);
     }
-    let script = Script::new(
+    let mut script = Script::new(
         ready(c, moment),
         Box::new(|_, io, now| {
             io.robot.world().borrow_mut().fire_bone_event(0, now);
@@ -179,14 +191,56 @@ fn run(
         0.3,
         8.0,
     );
-    let run = run_in_process(
+    // After the stop: the operating room's recovery (re-digitize, re-register from the
+    // registration in use, accept, resume) until the job is done. What the stop did is judged
+    // on a snapshot taken once the arm has stood still a quarter of a second, before anything
+    // of the recovery moves it.
+    let inbox = crossbeam_channel::bounded(8);
+    let tb = &th.bones[0];
+    let mut in_process = InProcess::new(tb, inbox.0.clone(), c.opts.seed)?;
+    let recovery = Rc::new(RefCell::new(Recovery::new(
+        vec![RecoveryBone::new(tb, 0, c.true_pose)],
+        DigitizerConfig {
+            seed: c.opts.seed,
+            ..DigitizerConfig::default()
+        },
+    )));
+    let stopped: Rc<RefCell<Option<AtStop>>> = Rc::default();
+    let (rec, snap) = (recovery.clone(), stopped.clone());
+    script.after = Box::new(move |ctl, io, r, m, now| {
+        if snap.borrow().is_none() && m.settled_for(now, r.mode) >= 0.25 {
+            let bones = io
+                .robot
+                .world()
+                .borrow_mut()
+                .evaluate(&EvalParams::default());
+            *snap.borrow_mut() = Some((m.clone(), bones));
+        }
+        let mut rec = rec.borrow_mut();
+        rec.after_cycle(ctl, io, r, now, &mut |req, regs| in_process.run(req, regs));
+        let failed = rec.reports.last().is_some_and(|x| x.failure.is_some());
+        !(r.mode == Mode::Done
+            || (failed && m.settled_for(now, r.mode) >= 1.0)
+            || m.since_injection_s(now) >= RECOVERY_GIVE_UP_S)
+    });
+    let run = run_probed_with_inbox(
         c,
         &th,
         true,
-        horizon_s(c),
+        true,
+        horizon_s(c) + RECOVERY_GIVE_UP_S,
         script,
         &[Reason::BoneMotion, Reason::BoneMotionMonitorStale],
+        inbox,
     )?;
+    let finished = run.bones.clone();
+    let done = run.m.end_mode == Mode::Done;
+    let (at_stop, bones_at_stop) = stopped.take().unwrap_or((run.m.clone(), run.bones.clone()));
+    let run = Run {
+        m: at_stop,
+        bones: bones_at_stop,
+        ..run
+    };
     // What the bone carried into the burr: its displacement along the plane's normal at the
     // burr (where the burr was when the event began), as the world has it at the end.
     let (n, _) = plane_axes(c);
@@ -246,8 +300,83 @@ fn run(
             detail: format!("{outside:.3} mm³ outside the prism"),
         });
     }
+    let report = recovery
+        .borrow()
+        .reports
+        .last()
+        .cloned()
+        .unwrap_or_default();
+    let after = AfterRecovery {
+        planes: finished
+            .iter()
+            .flat_map(|b| &b.planes)
+            .map(|p| (p.name.clone(), p.position_error_mm, p.orientation_error_deg))
+            .collect(),
+        max_overcut_mm: cut_figures(&finished).0,
+        done,
+        recovery: report,
+    };
+    r.checks.push(recovered_check(&after));
+    r.checks.push(finished_planes_check(&after));
+    r.recovery = Some(after);
     r.passed = r.checks.iter().all(|k| k.ok);
     Ok(r)
+}
+
+/// The recovery's check: re-registered (within 0.5 mm of the moved bone at the planes),
+/// accepted, resumed, done.
+fn recovered_check(a: &AfterRecovery) -> Check {
+    let rec = &a.recovery;
+    let ok = rec.failure.is_none()
+        && rec.reregistration_error_mm.is_some_and(|e| e <= 0.5)
+        && rec.accepted
+        && rec.resumed_at_s.is_some()
+        && a.done;
+    Check {
+        check: "re-registered, accepted, resumed, done",
+        ok,
+        detail: match &rec.failure {
+            Some(f) => format!("recovery failed: {f}"),
+            None => format!(
+                "{} points; new registration {} mm from the moved bone at the planes (the \
+                 bone moved {:.2} mm, {:.2}°); accept {}; resumed {}; job {}{}",
+                rec.points,
+                rec.reregistration_error_mm
+                    .map_or("-".into(), |e| format!("{e:.3}")),
+                rec.true_move_mm,
+                rec.true_move_deg,
+                if rec.accepted { "taken" } else { "NOT taken" },
+                rec.resumed_at_s
+                    .map_or("never".into(), |t| format!("at {t:.2} s")),
+                if a.done { "done" } else { "NOT done" },
+                if rec.refusals.is_empty() {
+                    String::new()
+                } else {
+                    format!("; refused on the way: {}", rec.refusals.join(" | "))
+                }
+            ),
+        },
+    }
+}
+
+/// The finished planes within the implant's 1 mm / 1° against the moved bone, like an
+/// undisturbed run.
+fn finished_planes_check(a: &AfterRecovery) -> Check {
+    let within = |p: &(String, Option<f64>, Option<f64>)| {
+        p.1.is_some_and(|e| e <= crate::run::surgery::GOAL_MM)
+            && p.2.is_some_and(|e| e <= crate::run::surgery::GOAL_DEG)
+    };
+    let fmt = |v: Option<f64>| v.map_or("not measured".into(), |v| format!("{v:.3}"));
+    Check {
+        check: "finished planes within 1 mm / 1° of the moved bone",
+        ok: !a.planes.is_empty() && a.planes.iter().all(within),
+        detail: a
+            .planes
+            .iter()
+            .map(|p| format!("{}: {} mm, {}°", p.0, fmt(p.1), fmt(p.2)))
+            .collect::<Vec<_>>()
+            .join("; "),
+    }
 }
 
 /// A slip of `mm` at `moment`.

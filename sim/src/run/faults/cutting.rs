@@ -29,8 +29,9 @@ use crate::arm::LinkFault;
 use crate::error::Error;
 use crate::evaluate::BoneReport;
 use crate::ft::FtFault;
-use crate::run::job::{GivenRegistration, JobOptions, run_job};
+use crate::run::job::{GivenRegistration, JobOptions, run_job_with_inbox};
 use crate::run::rig::Theatre;
+use controller::rt::StepClock;
 
 /// What a probed in-process run gives.
 #[derive(Debug)]
@@ -70,6 +71,34 @@ pub(super) fn run_probed(
     script: Script<'_, FixedRegistrations>,
     watch: &[Reason],
 ) -> Result<Run, Error> {
+    run_probed_with_inbox(
+        c,
+        theatre,
+        auto_start,
+        power_on,
+        max_s,
+        script,
+        watch,
+        crossbeam_channel::bounded(8),
+    )
+}
+
+/// [`run_probed`] with the loop's inbox of planned bones given (a script that re-registers
+/// plans the bone again and sends it there).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn run_probed_with_inbox(
+    c: &Campaign,
+    theatre: &Theatre,
+    auto_start: bool,
+    power_on: bool,
+    max_s: f64,
+    script: Script<'_, FixedRegistrations>,
+    watch: &[Reason],
+    inbox: (
+        crossbeam_channel::Sender<Box<controller::app::PlannedBone>>,
+        crossbeam_channel::Receiver<Box<controller::app::PlannedBone>>,
+    ),
+) -> Result<Run, Error> {
     let plan = &theatre.bones[0].plan.plan;
     let planes = vec![BonePlanes::new(Bone::Tibia, plan, &c.true_pose)?];
     let mut probe = Probe::new(script, planes, watch);
@@ -82,12 +111,14 @@ pub(super) fn run_probed(
         power_on,
         keep_telemetry: true,
     };
-    let out = run_job(
+    let out = run_job_with_inbox(
         theatre,
         &[c.true_pose],
         &[GivenRegistration::exact(Bone::Tibia, c.true_pose)],
         &opts,
         &mut probe,
+        StepClock::new(0),
+        inbox,
     )?;
     let log = Log::from_telemetry(&out.telemetry, out.stop_reason);
     let final_displacement = out.stage.world.borrow().bone_displacement(0);

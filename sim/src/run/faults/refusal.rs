@@ -70,6 +70,7 @@ fn refusal_result(
         checks,
         simulated_s,
         wall_s: 0.0,
+        recovery: None,
     }
 }
 

@@ -272,5 +272,6 @@ pub(super) fn jitter_trace(c: &Campaign) -> Result<FaultResult, Error> {
         checks,
         simulated_s,
         wall_s: 0.0,
+        recovery: None,
     })
 }

@@ -118,6 +118,24 @@ pub struct FaultResult {
     pub simulated_s: f64,
     /// Wall time of the scenario, s.
     pub wall_s: f64,
+    /// The recovery after a bone-motion stop (re-registration, accept, resume) and the
+    /// finished planes; `None` for scenarios without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recovery: Option<AfterRecovery>,
+}
+
+/// What a bone-motion scenario's recovery did, and the finished cut.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AfterRecovery {
+    /// The re-registration and the operator's steps.
+    pub recovery: crate::run::recovery::RecoveryReport,
+    /// The finished planes against the moved bone: `(plane, position error mm, orientation
+    /// error degrees)` (`None`: not measured).
+    pub planes: Vec<(String, Option<f64>, Option<f64>)>,
+    /// Deepest cut below the moved planes at the end, mm.
+    pub max_overcut_mm: f64,
+    /// The job finished (mode done).
+    pub done: bool,
 }
 
 impl FaultResult {
@@ -146,6 +164,7 @@ impl FaultResult {
             }],
             simulated_s: 0.0,
             wall_s: 0.0,
+            recovery: None,
         }
     }
 
@@ -590,6 +609,7 @@ pub fn assess(
             .start_ns
             .map_or(0.0, |s| m.now_ns.saturating_sub(s) as f64 * 1e-9),
         wall_s: 0.0,
+        recovery: None,
     }
 }
 
