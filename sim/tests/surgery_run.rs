@@ -190,3 +190,39 @@ fn the_realistic_world_costs_accuracy_and_the_thread_count_changes_nothing() {
     );
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn a_tibia_that_slips_mid_cut_is_stopped_re_registered_over_iceoryx2_and_finished() {
+    // The tibia slips 1 mm (0.3° turn) 60 s into its cutting; the monitor sees it, the gate
+    // stops, a `tka-register reregister --publish` process takes over from the first one, the
+    // session's planner plans the new registration, the operator resets, accepts, resumes.
+    let out = std::env::temp_dir().join(format!("tka-surgery-slip-{}", std::process::id()));
+    let mut opts = tibia_surgery(out.clone());
+    opts.hardware.monitor.enabled = true;
+    opts.hardware.bone_motion = Some(
+        sim::cutting::MotionScript::parse(
+            "seed = 5\n[[event]]\nkind = \"slip\"\nbone = \"tibia\"\nwhen = \"cutting\"\n\
+             after_s = 60\nmagnitude_mm = 1.0\nrotation_deg = 0.3\nduration_ms = 5\n",
+        )
+        .unwrap(),
+    );
+    let r = run_surgery(&opts).expect("the surgery runs");
+    assert_eq!(r.bone_motion.len(), 1, "{:?}", r.bone_motion);
+    let rec = &r.bone_motion[0];
+    assert!(rec.failure.is_none(), "{rec:?}");
+    assert!(rec.detected_ms.is_some_and(|d| d <= 25.0), "{rec:?}");
+    assert!(rec.true_move_mm > 0.5, "{rec:?}");
+    assert!(
+        rec.reregistration_error_mm.is_some_and(|e| e < 0.5),
+        "{rec:?}"
+    );
+    assert!(rec.accepted && rec.resumed_at_s.is_some(), "{rec:?}");
+    assert!(out.join("tibia/reregistration-1.json").exists());
+    assert_eq!(r.controller.final_mode, controller::modes::Mode::Done);
+    let p = &r.planes[0].eval;
+    assert!(p.position_error_mm.unwrap() < 1.0, "{p:?}");
+    assert!(p.orientation_error_deg.unwrap() < 1.0, "{p:?}");
+    assert!(r.passed);
+    assert_eq!(r.controller.allocations_after_start, 0);
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -204,6 +204,12 @@ impl Recovery {
         }
     }
 
+    /// A new registration is on its way (a run over processes paces its simulated time to the
+    /// wall clock meanwhile, which the registration's publisher lives on).
+    pub fn is_registering(&self) -> bool {
+        matches!(self.state, State::Registering { .. })
+    }
+
     fn report(&mut self) -> Option<&mut RecoveryReport> {
         self.reports.last_mut()
     }

@@ -16,8 +16,8 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use controller::app::session::{Rigging, SessionConfig, SessionReport, run_session_with};
@@ -34,6 +34,7 @@ use serde::Serialize;
 
 use super::cut::PlaneLine;
 use super::job::PlaneClock;
+use super::recovery::{Recovery, RecoveryBone, RecoveryReport, ReregistrationRequest};
 use super::rig::{HardwareParams, Theatre};
 use crate::arm::SimArm;
 use crate::digitizer::{Digitizer, DigitizerConfig, write_case};
@@ -160,6 +161,10 @@ pub struct SurgeryReport {
     pub world_sources: Vec<String>,
     /// The CT model error per bone, when it was on.
     pub ct_model_error: Vec<(String, crate::realism::ct::ModelErrorStats)>,
+    /// With a bone-motion script (`tka-sim surgery --bone-motion`): each stop for bone motion
+    /// and its recovery (detection, at rest, the re-registration's error, accept, resume).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub bone_motion: Vec<RecoveryReport>,
 }
 
 /// Progress shared by the loop thread (atomics only: the loop does not allocate) with the
@@ -211,19 +216,28 @@ impl Progress {
 struct SurgeryHooks {
     progress: Arc<Progress>,
     planes: PlaneClock,
+    /// With a bone-motion script: the operating room's recovery from its stops.
+    recovery: Option<(Recovery, Reregistrars)>,
 }
 
 impl<S> LoopHooks<SimArm<Puma560>, SimForceSensor, S, SimBoneMonitor> for SurgeryHooks {
     fn after_cycle(
         &mut self,
         ctl: &mut Controller,
-        _io: &mut Io<'_, SimArm<Puma560>, SimForceSensor, S, SimBoneMonitor>,
+        io: &mut Io<'_, SimArm<Puma560>, SimForceSensor, S, SimBoneMonitor>,
         report: &StepReport,
         now_ns: u64,
     ) -> bool {
         self.planes.tick(ctl, report.mode, now_ns);
         if now_ns.is_multiple_of(100_000_000) {
             self.progress.set(now_ns, ctl.progress());
+        }
+        if let Some((recovery, reregistrars)) = self.recovery.as_mut() {
+            recovery.after_cycle(ctl, io, report, now_ns, &mut |req, _| reregistrars.run(req));
+            if recovery.is_registering() {
+                // The new registration comes from a process on the wall clock.
+                std::thread::sleep(Duration::from_millis(1));
+            }
         }
         true
     }
@@ -290,6 +304,53 @@ impl Registrars {
     }
 }
 
+impl Registrars {
+    /// Stops `bone`'s processes (SIGTERM), before another takes over its registration.
+    pub(crate) fn stop_bone(&mut self, bone: Bone) {
+        let (mut gone, kept): (Vec<_>, Vec<_>) = self.0.drain(..).partition(|(b, _)| *b == bone);
+        self.0 = kept;
+        let mut gone = Registrars(std::mem::take(&mut gone));
+        gone.stop();
+    }
+}
+
+/// The surgery's quick re-registrations after bone motion: per recovery a `tka-register
+/// reregister … --publish` process from the bone's last result, with the points the surgeon
+/// digitized (`DIR/reregistration-N.csv`), publishing over iceoryx2 as the first one did; the
+/// bone's previous process is stopped first, so that one publisher speaks for the bone.
+struct Reregistrars {
+    /// Per bone, the first registrar's spec (the case folder, model, service, namespace).
+    specs: Vec<RegistrarSpec>,
+    /// Per bone, the result the next re-registration starts from.
+    last: Vec<PathBuf>,
+    running: Arc<Mutex<Registrars>>,
+    count: usize,
+}
+
+impl Reregistrars {
+    fn run(&mut self, req: &ReregistrationRequest) -> Result<(), String> {
+        let i = self
+            .specs
+            .iter()
+            .position(|s| s.bone == req.bone)
+            .ok_or_else(|| format!("no registrar for the {}", req.bone.name()))?;
+        self.count += 1;
+        let name = format!("reregistration-{}", self.count);
+        let spec = self.specs[i].reregistration(&name, &self.last[i]);
+        write_points_csv(&spec.dir.join(format!("{name}.csv")), &req.points_robot_m)
+            .map_err(|e| e.to_string())?;
+        let mut running = self
+            .running
+            .lock()
+            .map_err(|_| "the registrars' list is poisoned".to_string())?;
+        running.stop_bone(req.bone);
+        let child = spec.spawn().map_err(|e| e.to_string())?;
+        running.0.push((req.bone, child));
+        self.last[i] = spec.result();
+        Ok(())
+    }
+}
+
 impl Drop for Registrars {
     fn drop(&mut self) {
         self.stop();
@@ -321,6 +382,9 @@ pub(crate) struct RegistrarSpec {
     /// `--model-error-correlation-mm`): RMS and correlation length, mm; `None`: the model is
     /// the bone (the exact world).
     pub model_error_mm: Option<(f64, f64)>,
+    /// `tka-register reregister --previous FILE` with the points of `NAME.csv` (a quick
+    /// re-registration after bone motion) instead of `register` from landmarks.
+    pub previous: Option<PathBuf>,
 }
 
 impl RegistrarSpec {
@@ -345,6 +409,17 @@ impl RegistrarSpec {
             name: "registration".into(),
             robot_from_data: None,
             model_error_mm: None,
+            previous: None,
+        }
+    }
+
+    /// The quick re-registration `name` of this bone from the result `previous`, with the
+    /// points `DIR/NAME.csv`.
+    pub(crate) fn reregistration(&self, name: &str, previous: &Path) -> RegistrarSpec {
+        RegistrarSpec {
+            name: name.into(),
+            previous: Some(previous.to_path_buf()),
+            ..self.clone()
         }
     }
 
@@ -370,16 +445,27 @@ impl RegistrarSpec {
         let err_log = log.try_clone().map_err(|e| Error::io(&self.dir, e))?;
         let dir = &self.dir;
         let mut cmd = Command::new(&self.exe);
-        cmd.arg("register")
-            .arg("--model")
-            .arg(&self.model)
-            .arg("--data")
-            .arg(dir.join("data.csv"))
-            .arg("--model-landmarks")
-            .arg(dir.join("model_landmarks.csv"))
-            .arg("--data-landmarks")
-            .arg(dir.join("data_landmarks.csv"))
-            .arg("--targets")
+        match &self.previous {
+            None => cmd
+                .arg("register")
+                .arg("--model")
+                .arg(&self.model)
+                .arg("--data")
+                .arg(dir.join("data.csv"))
+                .arg("--model-landmarks")
+                .arg(dir.join("model_landmarks.csv"))
+                .arg("--data-landmarks")
+                .arg(dir.join("data_landmarks.csv")),
+            Some(previous) => cmd
+                .arg("reregister")
+                .arg("--model")
+                .arg(&self.model)
+                .arg("--previous")
+                .arg(previous)
+                .arg("--data")
+                .arg(dir.join(format!("{}.csv", self.name))),
+        };
+        cmd.arg("--targets")
             .arg(dir.join("targets.csv"))
             .arg("--out")
             .arg(&result)
@@ -605,6 +691,7 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
     let isolation = Isolation::unique(&format!("surgery-{}", opts.seed));
     let service = registration::wire::DEFAULT_SERVICE.to_string();
     let mut registrars = Registrars(Vec::new());
+    let mut specs = Vec::new();
     for ((tb, (dir, _, _)), model) in theatre.bones.iter().zip(&cases).zip(&models) {
         if opts.progress {
             eprintln!(
@@ -627,9 +714,40 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
         };
         let child = start_registrar(&spec)?;
         registrars.0.push((tb.bone(), child));
+        specs.push(spec);
     }
 
     // 4: the controller, on the simulated arm, over iceoryx2.
+    let registrars = Arc::new(Mutex::new(registrars));
+    let recovery = opts.hardware.bone_motion.as_ref().map(|_| {
+        let bones = theatre
+            .bones
+            .iter()
+            .zip(&true_poses)
+            .enumerate()
+            .map(|(i, (tb, pose))| RecoveryBone::new(tb, i, *pose))
+            .collect();
+        let digitizer = DigitizerConfig {
+            noise_95_m: opts.noise_mm * 1e-3,
+            seed: opts.seed.wrapping_mul(31).wrapping_add(0x5e),
+            cartilage_layer: opts
+                .world
+                .cartilage
+                .enabled
+                .then_some(opts.world.cartilage.layer),
+            ..DigitizerConfig::default()
+        };
+        let specs: Vec<RegistrarSpec> = specs.clone();
+        (
+            Recovery::new(bones, digitizer),
+            Reregistrars {
+                last: specs.iter().map(RegistrarSpec::result).collect(),
+                specs,
+                running: registrars.clone(),
+                count: 0,
+            },
+        )
+    });
     let progress = Arc::new(Progress::default());
     let session = SessionConfig {
         plans,
@@ -644,7 +762,8 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
         auto_start: true,
         duration_s: Some(6.0 * 3600.0),
         until_done: true,
-        after_stop_s: Some(1.0),
+        // With bone motion, a stop is recovered from (re-registration takes seconds).
+        after_stop_s: Some(if recovery.is_some() { 600.0 } else { 1.0 }),
         realtime: false,
         realtime_cpu: None,
         isolation: Some(isolation.clone()),
@@ -670,6 +789,7 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
             hooks: SurgeryHooks {
                 progress: hook_progress,
                 planes: PlaneClock::default(),
+                recovery,
             },
             bone_monitor: stage.monitor,
         })
@@ -694,7 +814,12 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
                     }
                 }
             }
-            (reports, rig.hooks.planes.clone(), written)
+            let recoveries = rig
+                .hooks
+                .recovery
+                .as_ref()
+                .map_or(Vec::new(), |(r, _)| r.reports.clone());
+            (reports, rig.hooks.planes.clone(), written, recoveries)
         };
     let printer = opts.progress.then(|| {
         let p = progress.clone();
@@ -721,9 +846,11 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
         done.store(true, Ordering::Relaxed);
         let _ = h.join();
     }
-    registrars.stop();
+    if let Ok(mut r) = registrars.lock() {
+        r.stop();
+    }
     isolation.cleanup();
-    let (controller_report, (bones, planes_clock, written)) =
+    let (controller_report, (bones, planes_clock, written, recoveries)) =
         run.map_err(|e| Error::Setup(format!("controller: {e}")))?;
     written.map_err(Error::Setup)?;
 
@@ -774,6 +901,7 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
             .map(|b| (b.bone.clone(), b.removed_outside_mm3))
             .collect(),
         controller: controller_report,
+        bone_motion: recoveries,
         world_sources: opts
             .world
             .on_names()

@@ -64,6 +64,11 @@ pub struct Args {
     /// The error sources.
     #[command(flatten)]
     world: crate::world::WorldArgs,
+    /// A bone-motion script (docs/bone-motion.md, e.g. data/bone-motion/slips.toml): the
+    /// bones slip and creep as it says, a bone-motion monitor watches them, and each stop is
+    /// recovered from (re-digitizing, `tka-register reregister`, accept, resume).
+    #[arg(long, value_name = "SCRIPT")]
+    bone_motion: Option<PathBuf>,
 }
 
 /// The registration model.
@@ -120,6 +125,10 @@ pub fn run(a: &Args) -> Result<(), sim::Error> {
     let world = a.world.load()?;
     let mut hardware = HardwareParams::default();
     hardware.bone.voxel_m = a.voxel_mm * 1e-3;
+    if let Some(script) = &a.bone_motion {
+        hardware.bone_motion = Some(sim::cutting::MotionScript::load(script)?);
+        hardware.monitor.enabled = true;
+    }
     let opts = SurgeryOptions {
         plans: a.plan.clone(),
         seed: a.seed,
