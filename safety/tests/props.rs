@@ -298,18 +298,26 @@ fn check_output(
             let was = clearances(w, &before.translation.vector, with_cut);
             let tol = w.cfg.cut_tolerance_m;
             for (k, min) in [0.0, 0.0, -tol, -tol].into_iter().enumerate() {
+                // Inside, or no further out than the last released burr (in every context:
+                // a burr a slipping bone or a jog left beyond a limit may come back in).
                 prop_assert!(
-                    now[k] >= min - 1e-12 || (jog && now[k] >= was[k] - 1e-12),
+                    now[k] >= min - 1e-12 || now[k] >= was[k] - 1e-12,
                     "limit {}: {:?}",
                     k,
                     now
                 );
             }
-            // Outside jog (which may draw the burr back out), never into the bone.
+            // Outside jog (which may draw the burr in), never into the bone — or, where the
+            // burr is in already (a jog left it there), no deeper.
             if !jog {
                 let r = w.cfg.burr_radius_m;
                 let b = block_distance(w, &pose.translation.vector);
-                prop_assert!(b >= r - 1e-12, "burr {} m into the block", r - b);
+                let b_was = block_distance(w, &before.translation.vector);
+                prop_assert!(
+                    b >= r - 1e-12 || b >= b_was - 1e-12,
+                    "burr {} m into the block",
+                    r - b
+                );
             }
             let f = contact.force_n.norm();
             let fmax = match i.context {
