@@ -4,6 +4,7 @@
 
 use core::fmt;
 
+use super::monitor_wire::MonitorFault;
 use super::servo_wire::FaultCode;
 
 /// Which serial link an error comes from.
@@ -13,6 +14,8 @@ pub enum Link {
     ForceSensor,
     /// The joint-servo controller.
     Servo,
+    /// The bone-motion monitor (a bone-reference tracker or linkage).
+    BoneMonitor,
 }
 
 impl fmt::Display for Link {
@@ -20,6 +23,7 @@ impl fmt::Display for Link {
         f.write_str(match self {
             Link::ForceSensor => "F/T sensor link",
             Link::Servo => "servo link",
+            Link::BoneMonitor => "bone monitor link",
         })
     }
 }
@@ -27,11 +31,13 @@ impl fmt::Display for Link {
 /// What was wrong with a frame or record that was dropped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FrameFault {
-    /// Servo frame: the CRC did not match.
+    /// Servo or bone-monitor frame: the CRC did not match.
     Crc,
-    /// Servo frame: sync found but the version, type or length field is impossible.
+    /// Servo or bone-monitor frame: sync found but the version, type or length field is
+    /// impossible.
     Header,
-    /// Servo frame: CRC good but a field is out of its range (unknown drive state).
+    /// Servo or bone-monitor frame: CRC good but a field is out of its range (unknown drive
+    /// state, bone id, reserved bit, a quaternion not of unit norm).
     Content,
     /// F/T record: non-zero status byte while streaming (a device error or lost alignment).
     Status(u8),
@@ -64,6 +70,8 @@ pub enum DeviceFault {
     FtStatus(u8),
     /// The servo controller reports a fault (its watchdog included) and has powered off.
     Servo(FaultCode),
+    /// The bone-motion monitor reports itself not OK (its status bit 1 cleared).
+    BoneMonitor(MonitorFault),
 }
 
 impl fmt::Display for DeviceFault {
@@ -71,6 +79,7 @@ impl fmt::Display for DeviceFault {
         match self {
             DeviceFault::FtStatus(s) => write!(f, "F/T controller status {s:#04x}"),
             DeviceFault::Servo(code) => write!(f, "servo controller: {code}"),
+            DeviceFault::BoneMonitor(code) => write!(f, "bone monitor: {code}"),
         }
     }
 }

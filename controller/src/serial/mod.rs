@@ -1,6 +1,6 @@
-//! The serial hardware links: the wrist force/torque sensor (ATI serial F/T controller) and the
-//! joint-servo link of the retrofitted Puma controller (our binary protocol). Both protocols
-//! are specified in `docs/serial.md`.
+//! The serial hardware links: the wrist force/torque sensor (ATI serial F/T controller), the
+//! joint-servo link of the retrofitted Puma controller and the bone-motion monitor (our binary
+//! protocols). All are specified in `docs/serial.md`.
 //!
 //! The split follows the real-time rules: ports are opened and configured with `serialport`
 //! in the constructors (which may allocate, block and return [`OpenError`]); every call the
@@ -16,11 +16,17 @@
 //! - [`servo`]: [`ServoLink`], the [`RobotBackend`](crate::hw::RobotBackend) over that protocol.
 //! - [`ati`]: the ATI command set and binary record format.
 //! - [`ft`]: [`AtiSensor`], the [`ForceSensor`](crate::hw::ForceSensor) over it.
+//! - [`monitor_wire`]: frames and messages of the bone-monitor protocol; [`monitor`]:
+//!   [`SerialBoneMonitor`], the [`BoneMonitor`](crate::hw::BoneMonitor) over it;
+//!   [`monitor_peer`]: an emulated tracker on a pseudo-terminal, for tests and the simulator.
 
 pub mod ati;
 mod config;
 mod error;
 pub mod ft;
+pub mod monitor;
+pub mod monitor_peer;
+pub mod monitor_wire;
 pub mod port;
 pub mod servo;
 pub mod servo_wire;
@@ -28,6 +34,7 @@ pub mod servo_wire;
 pub use config::{AtiConfig, Calibration, MAX_STATE_TIMEOUT_MS, ServoConfig};
 pub use error::{DeviceFault, FrameFault, Link, OpenError, SerialError};
 pub use ft::{AtiSensor, FtState, FtStats};
+pub use monitor::{MonitorConfig, MonitorStats, SerialBoneMonitor};
 pub use port::RawPort;
 pub use servo::{ServoLink, ServoStats};
 
