@@ -1,5 +1,5 @@
 //! Bad bytes never panic: every parser of the controller that reads outside input, fed random
-//! and mutated bytes — servo frames, ATI records, operator requests, plan TOML, hardware TOML.
+//! and mutated bytes — servo frames, bone-monitor frames, ATI records, operator requests, plan TOML, hardware TOML.
 //! A fixed number of cases per parser from a fixed seed, so CI runs the same cases every time
 //! (the deep, coverage-guided runs are `controller/fuzz`, docs/fuzzing.md). Each case must
 //! return (never panic), and every rejection of a file must name the file.
@@ -14,8 +14,9 @@ mod mutate;
 use controller::operator::{OperatorResponse, command_code, command_from_code, parse_command};
 use controller::plan::Plan;
 use controller::serial::ati::{self, Matcher, Record};
+use controller::serial::monitor_wire::{self, PoseMsg, status_bits};
 use controller::serial::servo_wire::{self, Decoder, Message};
-use controller::serial::{AtiConfig, ServoConfig};
+use controller::serial::{AtiConfig, MonitorConfig, ServoConfig};
 use mutate::{Mutations, bytes, check, chunked, mutations};
 use proptest::prelude::*;
 
@@ -119,6 +120,78 @@ fn servo_decoder_finds_the_frame_after_any_garbage() {
     });
 }
 
+/// Feeds `bytes` in random-sized pieces to a bone-monitor decoder, draining it after each.
+fn monitor_decode_all(
+    mut d: monitor_wire::Decoder,
+    chunks: &[Vec<u8>],
+) -> Vec<monitor_wire::Message> {
+    let mut out = Vec::new();
+    for c in chunks {
+        let mut rest: &[u8] = c;
+        while !rest.is_empty() {
+            let n = d.push(rest);
+            rest = &rest[n..];
+            for _ in 0..=2 * monitor_wire::DECODER_CAPACITY {
+                match d.next_frame() {
+                    None => break,
+                    Some(Ok(m)) => out.push(m),
+                    Some(Err(_)) => {}
+                }
+            }
+            assert!(n > 0 || rest.is_empty(), "the decoder took no byte");
+        }
+    }
+    out
+}
+
+#[test]
+fn monitor_decoder_survives_any_byte_stream() {
+    check("monitor_bytes", CASES, chunked(bytes(0..600)), |chunks| {
+        monitor_decode_all(monitor_wire::Decoder::for_poses(), &chunks);
+        monitor_decode_all(monitor_wire::Decoder::for_commands(), &chunks);
+    });
+}
+
+/// Whatever is done to a stream of pose frames, the decoder yields only frames that were sent
+/// (bit for bit the same message): a frame with a bad CRC never becomes a sample.
+#[test]
+fn monitor_decoder_yields_only_frames_that_were_sent() {
+    let mut stream = Vec::new();
+    let mut sent = Vec::new();
+    for k in 0..6u16 {
+        let msg = PoseMsg {
+            bone: (k % 2) as u8,
+            status: if k == 3 {
+                status_bits::DEVICE_OK
+            } else {
+                status_bits::SEEN | status_bits::DEVICE_OK
+            },
+            fault: monitor_wire::MonitorFault::None,
+            ack_seq: 7,
+            latency_us: 2000 + k,
+            device_time_us: 4000 * u32::from(k),
+            device_from_reference: nalgebra::Isometry3::new(
+                nalgebra::Vector3::new(0.1 * f64::from(k), -0.3, 1.1),
+                nalgebra::Vector3::new(0.01, 0.2 * f64::from(k), -0.4),
+            ),
+        };
+        let mut f = [0u8; monitor_wire::POSE_FRAME_LEN];
+        monitor_wire::encode_pose(k, &msg, &mut f).unwrap();
+        stream.extend_from_slice(&f);
+    }
+    sent.extend(monitor_decode_all(
+        monitor_wire::Decoder::for_poses(),
+        std::slice::from_ref(&stream),
+    ));
+    assert_eq!(sent.len(), 6);
+    check("monitor_mutated", CASES, mutations(stream.clone()), |m| {
+        let got = monitor_decode_all(monitor_wire::Decoder::for_poses(), &[m.apply(&stream)]);
+        for g in &got {
+            assert!(sent.contains(g), "a frame that was never sent: {g:?}");
+        }
+    });
+}
+
 #[test]
 fn ati_records_and_prompts_survive_any_byte_stream() {
     check("ati_bytes", CASES, chunked(bytes(0..400)), |chunks| {
@@ -201,6 +274,8 @@ struct HardwareFile {
     ft: AtiConfig,
     #[serde(default)]
     robot: Option<ServoConfig>,
+    #[serde(default)]
+    bone_monitor: Option<MonitorConfig>,
 }
 
 #[test]
@@ -218,6 +293,9 @@ fn hardware_toml_never_panics() {
                 }
                 if let Some(r) = hw.robot {
                     let _ = r.validate();
+                }
+                if let Some(m) = hw.bone_monitor {
+                    let _ = m.validate();
                 }
             }
         },
