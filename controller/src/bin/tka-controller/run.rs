@@ -1,5 +1,5 @@
 //! `tka-controller run --plan P.toml [--plan Q.toml] --backend sim|serial [--clock wall|sim]
-//! [--ft-port DEV --robot-port DEV] [--rate HZ] [--duration S] [--stats STATS.json] [--log FILE]`:
+//! [--ft-port DEV --robot-port DEV [--bone-monitor-port DEV]] [--rate HZ] [--duration S] [--stats STATS.json] [--log FILE]`:
 //! the firmware-style real-time loop. Registrations arrive from `tka-register --publish` over
 //! iceoryx2; operator commands on stdin and over the `tka/operator` iceoryx2 service
 //! (`tka-controller op CMD`). With no registration it idles in its loop, measuring.
@@ -8,12 +8,16 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Args, ValueEnum};
-use controller::app::session::{Rigging, SessionConfig, SessionReport, run_session};
+use controller::app::session::{
+    Rigging, SessionConfig, SessionReport, run_session, run_session_with,
+};
 use controller::app::{AppError, NoHooks};
 use controller::emulated;
 use controller::hw::ForceSensor;
 use controller::rt::{StepClock, WallClock};
-use controller::serial::{AtiConfig, AtiSensor, OpenError, ServoConfig, ServoLink};
+use controller::serial::{
+    AtiConfig, AtiSensor, MonitorConfig, OpenError, SerialBoneMonitor, ServoConfig, ServoLink,
+};
 
 /// The robot backend.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -51,6 +55,10 @@ pub struct RunArgs {
     /// Serial device of the joint-servo controller (serial backend).
     #[arg(long, value_name = "DEV")]
     robot_port: Option<PathBuf>,
+    /// Serial device of the bone-motion monitor (serial backend; its settings are the
+    /// hardware file's `[bone_monitor]`). Without it no bone is watched.
+    #[arg(long, value_name = "DEV")]
+    bone_monitor_port: Option<PathBuf>,
     /// Control rate, Hz (250–2000).
     #[arg(long, default_value_t = 1000.0)]
     rate: f64,
@@ -100,8 +108,8 @@ pub struct RunArgs {
     /// Wall clock: how long before each deadline the loop stops sleeping and spins, µs.
     #[arg(long, value_name = "US", default_value_t = controller::rt::DEFAULT_SPIN_NS / 1000)]
     spin_us: u64,
-    /// The serial links' settings: the F/T sensor's calibration (`[ft]`) and the servo link
-    /// (`[robot]`), TOML.
+    /// The serial links' settings: the F/T sensor's calibration (`[ft]`), the servo link
+    /// (`[robot]`) and the bone-motion monitor (`[bone_monitor]`), TOML.
     #[arg(long, value_name = "FILE", default_value = "data/hardware/serial.toml")]
     hardware: PathBuf,
 }
@@ -151,13 +159,16 @@ fn run_emulated(
 }
 
 /// The serial links' configuration file: `[ft]` (an `AtiConfig`: the sensor's calibration and
-/// link settings) and `[robot]` (a `ServoConfig`); the ports come from the command line.
+/// link settings), `[robot]` (a `ServoConfig`) and `[bone_monitor]` (a `MonitorConfig`); the
+/// ports come from the command line.
 #[derive(Debug, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 struct HardwareFile {
     ft: AtiConfig,
     #[serde(default)]
     robot: Option<ServoConfig>,
+    #[serde(default)]
+    bone_monitor: Option<MonitorConfig>,
 }
 
 fn load_hardware(path: &Path) -> Result<HardwareFile, AppError> {
@@ -171,6 +182,11 @@ fn load_hardware(path: &Path) -> Result<HardwareFile, AppError> {
         robot
             .validate()
             .map_err(|e| AppError::Config(format!("{}: [robot] {e}", path.display())))?;
+    }
+    if let Some(monitor) = &hw.bone_monitor {
+        monitor
+            .validate()
+            .map_err(|e| AppError::Config(format!("{}: [bone_monitor] {e}", path.display())))?;
     }
     Ok(hw)
 }
@@ -195,20 +211,30 @@ fn run_serial(
     ft_cfg.port = ft_port.display().to_string();
     let mut robot_cfg = hw.robot.unwrap_or_else(|| ServoConfig::new(""));
     robot_cfg.port = robot_port.display().to_string();
+    let monitor_cfg = a.bone_monitor_port.as_ref().map(|port| MonitorConfig {
+        port: port.display().to_string(),
+        ..hw.bone_monitor.unwrap_or_else(|| MonitorConfig::new(""))
+    });
     let make = move |_ctx: &controller::app::session::RigContext| {
         let open = |e: OpenError| AppError::Config(e.to_string());
         let robot = ServoLink::open(robot_cfg).map_err(open)?;
         let mut ft = AtiSensor::open(ft_cfg).map_err(open)?;
         ft.tare()
             .map_err(|e| AppError::Config(format!("F/T sensor tare: {e}")))?;
+        // `None` (no --bone-monitor-port) watches no bone, as `NoBoneMonitor` does.
+        let bone_monitor = monitor_cfg
+            .map(SerialBoneMonitor::open)
+            .transpose()
+            .map_err(open)?;
         Ok(Rigging {
             robot,
             ft,
             hooks: NoHooks,
-            bone_monitor: controller::hw::NoBoneMonitor,
+            bone_monitor,
         })
     };
-    run_session(cfg, WallClock::new(a.spin_us * 1000), make)
+    // `run_session_with`: `run_session` is for rigs without a monitor.
+    run_session_with(cfg, WallClock::new(a.spin_us * 1000), make, |_, _| ()).map(|(r, ())| r)
 }
 
 pub fn run(a: &RunArgs) -> ExitCode {
@@ -218,6 +244,10 @@ pub fn run(a: &RunArgs) -> ExitCode {
              device and the e-stop are hardware inputs at the robot, and no software may hold \
              them for the surgeon"
         );
+        return ExitCode::from(2);
+    }
+    if a.bone_monitor_port.is_some() && a.backend != Backend::Serial {
+        eprintln!("tka-controller run: --bone-monitor-port needs --backend serial");
         return ExitCode::from(2);
     }
     let cfg = session_config(a);
