@@ -408,3 +408,84 @@ fn with_hardware_inputs_software_may_press_the_estop_but_not_release_it_nor_enab
         assert_eq!(first_stop, Some((Outcome::Stop(cat), Some(reason))));
     }
 }
+
+/// A bone-motion monitor on the tibia that is silent until `from_ns`, then still at 100 Hz.
+struct LateMonitor {
+    from_ns: u64,
+    next_ns: u64,
+    seq: u32,
+}
+
+impl controller::hw::BoneMonitor for LateMonitor {
+    type Error = controller::hw::NoMonitorError;
+    fn fitted(&self, bone: u8) -> bool {
+        bone == 1
+    }
+    fn read(
+        &mut self,
+        now_ns: u64,
+    ) -> Result<Option<controller::hw::BoneReferenceSample>, Self::Error> {
+        if now_ns < self.from_ns || now_ns < self.next_ns {
+            return Ok(None);
+        }
+        self.next_ns = now_ns + 10_000_000;
+        self.seq += 1;
+        Ok(Some(controller::hw::BoneReferenceSample {
+            bone: 1,
+            robot_from_reference: nalgebra::Isometry3::identity(),
+            stamp_ns: now_ns,
+            seq: self.seq,
+        }))
+    }
+}
+
+#[test]
+fn the_job_is_not_ready_until_the_fitted_bone_monitor_delivers() {
+    // The registration and its trajectory are there from the start, the monitor only after
+    // 2 s: Ready (and the start) must wait for it — the first rapid would otherwise stop on
+    // `bone_motion_monitor_stale`.
+    let mut rig = rig_for(&["tibia.toml"]);
+    let t0 = 1_000_000_000;
+    let mut clock = StepClock::new(t0);
+    let mut monitor = LateMonitor {
+        from_ns: t0 + 2_000_000_000,
+        next_ns: 0,
+        seq: 0,
+    };
+    let mut ready_at = None;
+    let mut io = Io {
+        robot: &mut rig.arm,
+        ft: &mut rig.ft,
+        registrations: &mut rig.regs,
+        bone_monitor: &mut monitor,
+    };
+    let report = run_loop(
+        &mut rig.ctl,
+        &mut clock,
+        &mut io,
+        for_s(3.0),
+        &mut Script {
+            f: |ctl: &mut Controller, now: u64, r: &StepReport| {
+                if ctl.awaiting_power_on() {
+                    ctl.command(now, Op::PowerOn);
+                }
+                if r.mode == Mode::Ready && ready_at.is_none() {
+                    ready_at = Some(now);
+                    ctl.command(now, Op::EnableHeld);
+                    ctl.command(now, Op::Start);
+                }
+                assert!(
+                    !r.decision.active.contains(Reason::BoneMotionMonitorStale),
+                    "stopped on a stale monitor at {now}"
+                );
+                true
+            },
+        },
+    );
+    let ready_at = ready_at.expect("Ready once the monitor delivers");
+    assert!(
+        ready_at >= t0 + 2_000_000_000,
+        "Ready at {ready_at}, before the monitor"
+    );
+    assert_eq!(report.final_mode, Mode::Executing);
+}

@@ -642,15 +642,25 @@ impl Controller {
     /// registration other than the one in use (the one the job was Ready with, or accepted
     /// since) waits for the operator.
     fn ready(&self) -> bool {
+        let motion = &self.cfg.gate.bone_motion;
         self.intake.all_usable()
             && self.modes.awaiting_acceptance().is_none()
             && self.order.iter().all(|b| {
                 let i = bone_index(*b);
                 let slot = self.intake.slot(*b);
                 let latest = slot.latest.map(|r| r.id);
+                // A monitor that watches the bone must be delivering (the first rapid would
+                // stop on `bone_motion_monitor_stale`), and one the gate requires must be there.
+                let m = self.bone_motion.status(i);
+                let watched = if m.fitted {
+                    m.age_cycles <= motion.max_age_cycles
+                } else {
+                    !motion.required
+                };
                 latest.is_some()
                     && self.planned[i].as_ref().map(|p| p.registration_id) == latest
                     && slot.in_use.is_none_or(|u| Some(u.id) == latest)
+                    && watched
             })
     }
 

@@ -154,13 +154,13 @@ pub struct Script<F: FnMut(&mut Controller, u64, &StepReport) -> bool> {
     pub f: F,
 }
 
-impl<R, T, S, F: FnMut(&mut Controller, u64, &StepReport) -> bool> LoopHooks<R, T, S>
+impl<R, T, S, B, F: FnMut(&mut Controller, u64, &StepReport) -> bool> LoopHooks<R, T, S, B>
     for Script<F>
 {
     fn after_cycle(
         &mut self,
         ctl: &mut Controller,
-        _io: &mut Io<'_, R, T, S>,
+        _io: &mut Io<'_, R, T, S, B>,
         report: &StepReport,
         now_ns: u64,
     ) -> bool {
