@@ -37,6 +37,10 @@ pub struct ForceParams {
     pub rate_time_constant_s: f64,
     /// Stiffness of bone against a burr that does not spin, N/m.
     pub contact_stiffness_n_per_m: f64,
+    /// How long the burr goes on cutting after the spindle is switched off, s: a braked
+    /// high-speed spindle spins down in tens of milliseconds, not at once (bone that slips into
+    /// a burr just switched off is cut, not jammed against it). 0: it stops at once.
+    pub spindle_stop_s: f64,
 }
 
 impl Default for ForceParams {
@@ -46,6 +50,7 @@ impl Default for ForceParams {
             normal_n_s_per_m3: 3e7,
             rate_time_constant_s: 0.02,
             contact_stiffness_n_per_m: 5e4,
+            spindle_stop_s: 0.05,
         }
     }
 }
@@ -75,7 +80,12 @@ pub struct Contact {
 pub struct World {
     bones: Vec<VoxelBone>,
     cutter: Cutter,
+    /// The burr spins (and cuts): from the spindle's start until its spin-down is over.
+    spinning: bool,
+    /// The spindle is switched on (as the last gated command said).
     spindle_on: bool,
+    /// When the spin-down after the spindle was switched off ends, ns.
+    spin_down_until_ns: Option<u64>,
     force: ForceParams,
     robot_from_tool: Option<Isometry3<f64>>,
     now_ns: u64,
@@ -114,7 +124,9 @@ impl World {
         Self {
             bones: Vec::new(),
             cutter,
+            spinning: true,
             spindle_on: true,
+            spin_down_until_ns: None,
             force,
             robot_from_tool: None,
             now_ns: 0,
@@ -207,7 +219,7 @@ impl World {
         let Some(m) = self.motion.as_mut() else {
             return false;
         };
-        let cutting = self.spindle_on && self.removal_rate_m3_s > CUTTING_RATE_M3_S;
+        let cutting = self.spinning && self.removal_rate_m3_s > CUTTING_RATE_M3_S;
         let rapid = !self.spindle_on && self.velocity_robot_m_s.norm() > RAPID_SPEED_M_S;
         m.trigger(now_ns, cutting, rapid);
         // The fixation gives under the force the burr applies to the bone it is in.
@@ -268,19 +280,37 @@ impl World {
         &self.cutter
     }
 
-    /// Starts or stops the spindle (the simulated arm does, as each gated command says). A burr
-    /// that does not spin cuts nothing and meets bone as a stiff contact.
+    /// Starts or stops the spindle (the simulated arm does, as each gated command says). A
+    /// burr switched off spins down for [`ForceParams::spindle_stop_s`], cutting as before;
+    /// one that does not spin cuts nothing and meets bone as a stiff contact.
     pub fn set_spindle(&mut self, on: bool) {
         if on == self.spindle_on {
             return;
         }
-        if !on {
-            self.flush_records();
-            self.carved_to = None;
-            self.recorded_to = None;
-            self.removal_rate_m3_s = 0.0;
-        }
         self.spindle_on = on;
+        if on {
+            self.spinning = true;
+            self.spin_down_until_ns = None;
+            return;
+        }
+        let stop_ns = (self.force.spindle_stop_s.max(0.0) * 1e9) as u64;
+        self.spin_down_until_ns = Some(self.now_ns.saturating_add(stop_ns));
+        if stop_ns == 0 {
+            self.stop_spinning();
+        }
+    }
+
+    /// The spin-down is over: the burr stops cutting.
+    fn stop_spinning(&mut self) {
+        if !self.spinning {
+            return;
+        }
+        self.flush_records();
+        self.carved_to = None;
+        self.recorded_to = None;
+        self.removal_rate_m3_s = 0.0;
+        self.spinning = false;
+        self.spin_down_until_ns = None;
     }
 
     /// Brings the voxel grids and height maps up to the present burr position (they follow
@@ -289,7 +319,7 @@ impl World {
         let Some(pose) = self.robot_from_tool else {
             return;
         };
-        if !self.spindle_on {
+        if !self.spinning {
             return;
         }
         let cutter = self.cutter;
@@ -321,9 +351,15 @@ impl World {
             .collect()
     }
 
-    /// The spindle runs.
+    /// The spindle is switched on (the burr may still be spinning down when it is not:
+    /// [`World::spinning`]).
     pub fn spindle_on(&self) -> bool {
         self.spindle_on
+    }
+
+    /// The burr spins: the spindle is on, or spinning down after it was switched off.
+    pub fn spinning(&self) -> bool {
+        self.spinning
     }
 
     /// Replaces the scripted hand pushes (set up before a run; allocates).
@@ -430,7 +466,10 @@ impl World {
         let cutter = self.cutter;
         let pose_b = *robot_from_tool;
         self.contact = None;
-        if !self.spindle_on {
+        if self.spin_down_until_ns.is_some_and(|t| now_ns >= t) {
+            self.stop_spinning();
+        }
+        if !self.spinning {
             self.find_contact(&b);
             return;
         }
@@ -593,15 +632,44 @@ mod tests {
     #[test]
     fn a_still_burr_meets_bone_as_a_spring() {
         let mut w = slab_world();
-        w.set_spindle(false);
         w.move_tool(0, &at(0.5, 0.0, 20e-3));
-        w.move_tool(1_000_000, &at(0.5, 0.0, 12.7e-3));
+        w.set_spindle(false);
+        // Spun down in the air.
+        w.move_tool(60_000_000, &at(0.5, 0.0, 20e-3));
+        assert!(!w.spinning());
+        w.move_tool(61_000_000, &at(0.5, 0.0, 12.7e-3));
         assert!(w.contact().is_some_and(|c| c.penetration_m > 0.2e-3));
         assert!(w.bone_force_robot_n().z > 10.0);
         assert_eq!(w.removed_m3(), 0.0, "a still burr cuts nothing");
-        w.move_tool(2_000_000, &at(0.5, 0.0, 20e-3));
+        w.move_tool(62_000_000, &at(0.5, 0.0, 20e-3));
         assert!(w.contact().is_none());
         assert_eq!(w.bone_force_robot_n(), Vector3::zeros());
+    }
+
+    #[test]
+    fn a_burr_switched_off_cuts_while_it_spins_down_then_stops_cutting() {
+        let mut w = slab_world();
+        w.move_tool(0, &at(0.5, 0.0, 20e-3));
+        w.set_spindle(false);
+        assert!(!w.spindle_on() && w.spinning());
+        // 10 ms after the switch: still spinning, the bone it meets is cut.
+        w.move_tool(10_000_000, &at(0.5, 0.0, 12.7e-3));
+        w.flush_records();
+        let cut = w.removed_m3();
+        assert!(cut > 0.0, "a spinning-down burr cuts");
+        // Past the spin-down it stops: moving deeper meets bone as a contact, cuts nothing.
+        w.move_tool(60_000_000, &at(0.5, 0.0, 12.7e-3));
+        assert!(!w.spinning());
+        w.move_tool(61_000_000, &at(0.5, 0.0, 12.2e-3));
+        assert!(w.contact().is_some());
+        assert_eq!(w.removed_m3(), cut);
+        // With no spin-down it stops at once.
+        let mut w = slab_world();
+        w.force.spindle_stop_s = 0.0;
+        w.move_tool(0, &at(0.5, 0.0, 20e-3));
+        w.set_spindle(false);
+        w.move_tool(1_000_000, &at(0.5, 0.0, 12.7e-3));
+        assert_eq!(w.removed_m3(), 0.0);
     }
 
     /// Feeds the burr along +y through the slab's top 1 mm for 2 s at 20 mm/s and returns the
