@@ -11,6 +11,8 @@
 //!
 //! - [`port`]: the non-blocking raw-fd port and its bounded transmit queue.
 //! - `config`: [`AtiConfig`], [`Calibration`], [`ServoConfig`].
+//! - [`frame`]: the frame layout both binary protocols share (sync, version, type, length,
+//!   sequence, payload, CRC-32C): sealing and the decoder that finds frames in a byte stream.
 //! - [`servo_wire`]: frames, CRC and messages of the joint-servo protocol (shared with the
 //!   simulated servo controller in `sim::peers`).
 //! - [`servo`]: [`ServoLink`], the [`RobotBackend`](crate::hw::RobotBackend) over that protocol.
@@ -23,6 +25,7 @@
 pub mod ati;
 mod config;
 mod error;
+pub mod frame;
 pub mod ft;
 pub mod monitor;
 pub mod monitor_peer;

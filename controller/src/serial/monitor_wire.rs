@@ -6,10 +6,10 @@
 //! A frame: `C3 3C | ver | type | len | seq (u16) | payload (len bytes) | CRC-32C (u32)`, all
 //! little-endian, the CRC over `ver ..= payload` — the servo protocol's frame with its own
 //! sync bytes (a monitor plugged into the servo's port, or the reverse, finds no frame at all)
-//! and the servo protocol's CRC ([`servo_wire::CRC32C`]). Poses (device → host, type `0x81`)
-//! carry one bone's reference pose in the device's frame: translation in µm (`i32`), rotation
-//! as a unit quaternion scaled by 2³⁰ (`i32`). Commands (host → device, type `0x01`) start and
-//! stop the stream.
+//! and the servo protocol's CRC, sealed and found by [`super::frame`]. Poses (device → host,
+//! type `0x81`) carry one bone's reference pose in the device's frame: translation in µm
+//! (`i32`), rotation as a unit quaternion scaled by 2³⁰ (`i32`). Commands (host → device, type
+//! `0x01`) start and stop the stream.
 //!
 //! Everything here is allocation-free and panic-free; the emulated tracker
 //! ([`monitor_peer`](super::monitor_peer)) speaks the protocol with these same functions.
@@ -18,16 +18,21 @@ use core::fmt;
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
-use super::servo_wire::CRC32C;
-
 /// The two sync bytes that start every frame (not the servo protocol's `A5 5A`).
 pub const SYNC: [u8; 2] = [0xC3, 0x3C];
 /// Protocol version carried in every frame.
 pub const VERSION: u8 = 1;
-/// Sync (2), version, type, length, sequence (2).
-pub const HEADER_LEN: usize = 7;
-/// CRC-32C, little-endian.
-pub const CRC_LEN: usize = 4;
+
+/// The frame layout shared with the other binary protocol ([`super::frame`]).
+pub use super::frame::{CRC_LEN, DECODER_CAPACITY, HEADER_LEN};
+use super::frame::{Format, FrameDecoder, FrameFault, i32_at, u16_at, u32_at};
+
+/// This protocol's frames: its sync bytes, version and frame types.
+const FORMAT: Format = Format {
+    sync: SYNC,
+    version: VERSION,
+    payload_len,
+};
 /// Frame type of a command (host → device).
 pub const TYPE_COMMAND: u8 = 0x01;
 /// Frame type of a pose (device → host).
@@ -219,28 +224,9 @@ fn to_wire(v: f64, scale: f64) -> Option<i32> {
     }
 }
 
-fn i32_at(b: &[u8], i: usize) -> i32 {
-    i32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]])
-}
-
-fn u16_at(b: &[u8], i: usize) -> u16 {
-    u16::from_le_bytes([b[i], b[i + 1]])
-}
-
-fn u32_at(b: &[u8], i: usize) -> u32 {
-    u32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]])
-}
-
 /// Writes header and CRC around a payload already in `frame[HEADER_LEN..]`.
 fn seal(frame: &mut [u8], kind: u8, seq: u16) {
-    let len = frame.len() - HEADER_LEN - CRC_LEN;
-    frame[0..2].copy_from_slice(&SYNC);
-    frame[2] = VERSION;
-    frame[3] = kind;
-    frame[4] = len as u8;
-    frame[5..7].copy_from_slice(&seq.to_le_bytes());
-    let crc = CRC32C.checksum(&frame[2..HEADER_LEN + len]);
-    frame[HEADER_LEN + len..].copy_from_slice(&crc.to_le_bytes());
+    FORMAT.seal(frame, kind, seq);
 }
 
 /// Encodes a pose frame (the device side). The pose fields are written as zero when the
@@ -309,22 +295,12 @@ pub enum DecodeFault {
     Content,
 }
 
-/// Capacity of the decoder's buffer: twenty pose frames, so a burst read in one call fits.
-pub const DECODER_CAPACITY: usize = 1024;
-
-/// Finds frames of one type in a byte stream.
-///
-/// Feed it with [`space`](Self::space) + [`filled`](Self::filled) (or [`push`](Self::push)),
-/// then call [`next_frame`](Self::next_frame) until it returns `None`. After a bad frame it
-/// resumes the search one byte after that frame's sync, so a false sync in a payload or in
-/// garbage never hides a real frame.
+/// Finds this protocol's frames of one type in a byte stream ([`FrameDecoder`]: feed it with
+/// [`space`](Self::space) + [`filled`](Self::filled) or [`push`](Self::push), then call
+/// [`next_frame`](Self::next_frame) until it returns `None`) and decodes their payloads.
 #[derive(Debug, Clone)]
 pub struct Decoder {
-    buf: [u8; DECODER_CAPACITY],
-    start: usize,
-    end: usize,
-    expect: u8,
-    skipped: u64,
+    frames: FrameDecoder,
 }
 
 impl Decoder {
@@ -340,78 +316,42 @@ impl Decoder {
 
     fn new(expect: u8) -> Self {
         Self {
-            buf: [0; DECODER_CAPACITY],
-            start: 0,
-            end: 0,
-            expect,
-            skipped: 0,
+            frames: FrameDecoder::new(FORMAT, expect),
         }
     }
 
     /// Bytes skipped while hunting for sync, since creation.
     pub fn skipped(&self) -> u64 {
-        self.skipped
+        self.frames.skipped()
     }
 
-    /// Free room to read into (after compaction). Never empty after `next_frame` returned
-    /// `None`: it never leaves more than one frame's bytes behind.
+    /// Drops everything buffered.
+    pub fn clear(&mut self) {
+        self.frames.clear();
+    }
+
+    /// Free room to read into ([`FrameDecoder::space`]).
     pub fn space(&mut self) -> &mut [u8] {
-        if self.start > 0 {
-            self.buf.copy_within(self.start..self.end, 0);
-            self.end -= self.start;
-            self.start = 0;
-        }
-        &mut self.buf[self.end..]
+        self.frames.space()
     }
 
     /// Marks `n` bytes of [`space`](Self::space) as received.
     pub fn filled(&mut self, n: usize) {
-        self.end = (self.end + n).min(DECODER_CAPACITY);
+        self.frames.filled(n);
     }
 
     /// Copies `bytes` in; returns how many fit.
     pub fn push(&mut self, bytes: &[u8]) -> usize {
-        let space = self.space();
-        let n = bytes.len().min(space.len());
-        space[..n].copy_from_slice(&bytes[..n]);
-        self.filled(n);
-        n
+        self.frames.push(bytes)
     }
 
-    /// The next frame or fault in the buffered bytes; `None` when more bytes are needed.
+    /// The next message or fault in the buffered bytes; `None` when more bytes are needed.
     pub fn next_frame(&mut self) -> Option<Result<Message, DecodeFault>> {
-        let avail = &self.buf[self.start..self.end];
-        let Some(at) = avail.windows(2).position(|w| w == SYNC) else {
-            // Keep a trailing first sync byte: its partner may be in the next read.
-            let keep = usize::from(avail.last() == Some(&SYNC[0]));
-            self.skipped += (avail.len() - keep) as u64;
-            self.start = self.end - keep;
-            return None;
-        };
-        self.skipped += at as u64;
-        self.start += at;
-        let avail = &self.buf[self.start..self.end];
-        if avail.len() < HEADER_LEN {
-            return None;
-        }
-        let (ver, kind, len) = (avail[2], avail[3], usize::from(avail[4]));
-        if ver != VERSION || kind != self.expect || payload_len(kind) != Some(len) {
-            self.start += 1;
-            return Some(Err(DecodeFault::Header));
-        }
-        let total = HEADER_LEN + len + CRC_LEN;
-        if avail.len() < total {
-            return None;
-        }
-        let frame = &avail[..total];
-        if CRC32C.checksum(&frame[2..HEADER_LEN + len]) != u32_at(frame, HEADER_LEN + len) {
-            self.start += 1;
-            return Some(Err(DecodeFault::Crc));
-        }
-        let seq = u16_at(frame, 5);
-        let msg = decode_payload(kind, seq, &frame[HEADER_LEN..HEADER_LEN + len]);
-        self.start += total;
-        Some(msg.ok_or(DecodeFault::Content))
+        Some(match self.frames.next_frame()? {
+            Ok(f) => decode_payload(f.kind, f.seq, f.payload).ok_or(DecodeFault::Content),
+            Err(FrameFault::Header) => Err(DecodeFault::Header),
+            Err(FrameFault::Crc) => Err(DecodeFault::Crc),
+        })
     }
 }
 

@@ -26,10 +26,17 @@ use safety::JOINTS;
 pub const SYNC: [u8; 2] = [0xA5, 0x5A];
 /// Protocol version carried in every frame.
 pub const VERSION: u8 = 2;
-/// Sync (2), version, type, length, sequence (2).
-pub const HEADER_LEN: usize = 7;
-/// CRC-32C, little-endian.
-pub const CRC_LEN: usize = 4;
+
+/// The frame layout shared with the other binary protocol ([`super::frame`]).
+pub use super::frame::{CRC_LEN, DECODER_CAPACITY, HEADER_LEN};
+use super::frame::{Format, FrameDecoder, FrameFault, u16_at, u32_at};
+
+/// This protocol's frames: its sync bytes, version and frame types.
+const FORMAT: Format = Format {
+    sync: SYNC,
+    version: VERSION,
+    payload_len,
+};
 /// Frame type of a setpoint (host → servo).
 pub const TYPE_SETPOINT: u8 = 0x01;
 /// Frame type of a state (servo → host).
@@ -244,24 +251,9 @@ fn get_joints(inp: &[u8]) -> Joints {
     q
 }
 
-fn u16_at(b: &[u8], i: usize) -> u16 {
-    u16::from_le_bytes([b[i], b[i + 1]])
-}
-
-fn u32_at(b: &[u8], i: usize) -> u32 {
-    u32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]])
-}
-
 /// Writes header and CRC around a payload already in `frame[HEADER_LEN..]`.
 fn seal(frame: &mut [u8], kind: u8, seq: u16) {
-    let len = frame.len() - HEADER_LEN - CRC_LEN;
-    frame[0..2].copy_from_slice(&SYNC);
-    frame[2] = VERSION;
-    frame[3] = kind;
-    frame[4] = len as u8;
-    frame[5..7].copy_from_slice(&seq.to_le_bytes());
-    let crc = CRC32C.checksum(&frame[2..HEADER_LEN + len]);
-    frame[HEADER_LEN + len..].copy_from_slice(&crc.to_le_bytes());
+    FORMAT.seal(frame, kind, seq);
 }
 
 /// Encodes a setpoint frame. `Err(joint)` when a value of that joint is not representable
@@ -321,21 +313,12 @@ pub enum DecodeFault {
     Content,
 }
 
-/// Capacity of the decoder's buffer: several frames, so a burst read in one call fits.
-pub const DECODER_CAPACITY: usize = 1024;
-
-/// Finds frames of one type in a byte stream.
-///
-/// Feed it with [`space`](Self::space) + [`filled`](Self::filled), then call
-/// [`next_frame`](Self::next_frame) until it returns `None`. After a bad frame it resumes the search one
-/// byte after that frame's sync, so a false sync in a payload never hides a real frame.
+/// Finds this protocol's frames of one type in a byte stream ([`FrameDecoder`]: feed it with
+/// [`space`](Self::space) + [`filled`](Self::filled) or [`push`](Self::push), then call
+/// [`next_frame`](Self::next_frame) until it returns `None`) and decodes their payloads.
 #[derive(Debug, Clone)]
 pub struct Decoder {
-    buf: [u8; DECODER_CAPACITY],
-    start: usize,
-    end: usize,
-    expect: u8,
-    skipped: u64,
+    frames: FrameDecoder,
 }
 
 impl Decoder {
@@ -351,85 +334,42 @@ impl Decoder {
 
     fn new(expect: u8) -> Self {
         Self {
-            buf: [0; DECODER_CAPACITY],
-            start: 0,
-            end: 0,
-            expect,
-            skipped: 0,
+            frames: FrameDecoder::new(FORMAT, expect),
         }
     }
 
     /// Bytes skipped while hunting for sync, since creation.
     pub fn skipped(&self) -> u64 {
-        self.skipped
+        self.frames.skipped()
     }
 
     /// Drops everything buffered.
     pub fn clear(&mut self) {
-        self.start = 0;
-        self.end = 0;
+        self.frames.clear();
     }
 
-    /// Free room to read into (after compaction). Empty only when the buffer holds a whole
-    /// capacity of undecoded bytes, which `next_frame` never leaves behind.
+    /// Free room to read into ([`FrameDecoder::space`]).
     pub fn space(&mut self) -> &mut [u8] {
-        if self.start > 0 {
-            self.buf.copy_within(self.start..self.end, 0);
-            self.end -= self.start;
-            self.start = 0;
-        }
-        &mut self.buf[self.end..]
+        self.frames.space()
     }
 
     /// Marks `n` bytes of [`space`](Self::space) as received.
     pub fn filled(&mut self, n: usize) {
-        self.end = (self.end + n).min(DECODER_CAPACITY);
+        self.frames.filled(n);
     }
 
-    /// Copies `bytes` in (for tests and peers that already hold the bytes); returns how many fit.
+    /// Copies `bytes` in; returns how many fit.
     pub fn push(&mut self, bytes: &[u8]) -> usize {
-        let space = self.space();
-        let n = bytes.len().min(space.len());
-        space[..n].copy_from_slice(&bytes[..n]);
-        self.filled(n);
-        n
+        self.frames.push(bytes)
     }
 
-    /// The next frame or fault in the buffered bytes; `None` when more bytes are needed.
+    /// The next message or fault in the buffered bytes; `None` when more bytes are needed.
     pub fn next_frame(&mut self) -> Option<Result<Message, DecodeFault>> {
-        let avail = &self.buf[self.start..self.end];
-        let Some(at) = avail.windows(2).position(|w| w == SYNC) else {
-            // Keep a trailing first sync byte: its partner may be in the next read.
-            let keep = usize::from(avail.last() == Some(&SYNC[0]));
-            self.skipped += (avail.len() - keep) as u64;
-            self.start = self.end - keep;
-            return None;
-        };
-        self.skipped += at as u64;
-        self.start += at;
-        let avail = &self.buf[self.start..self.end];
-        if avail.len() < HEADER_LEN {
-            return None;
-        }
-        let (ver, kind, len) = (avail[2], avail[3], usize::from(avail[4]));
-        if ver != VERSION || kind != self.expect || payload_len(kind) != Some(len) {
-            self.start += 1;
-            return Some(Err(DecodeFault::Header));
-        }
-        let total = HEADER_LEN + len + CRC_LEN;
-        if avail.len() < total {
-            return None;
-        }
-        let frame = &avail[..total];
-        let crc = u32_at(frame, HEADER_LEN + len);
-        if CRC32C.checksum(&frame[2..HEADER_LEN + len]) != crc {
-            self.start += 1;
-            return Some(Err(DecodeFault::Crc));
-        }
-        let seq = u16_at(frame, 5);
-        let msg = decode_payload(kind, seq, &frame[HEADER_LEN..HEADER_LEN + len]);
-        self.start += total;
-        Some(msg.ok_or(DecodeFault::Content))
+        Some(match self.frames.next_frame()? {
+            Ok(f) => decode_payload(f.kind, f.seq, f.payload).ok_or(DecodeFault::Content),
+            Err(FrameFault::Header) => Err(DecodeFault::Header),
+            Err(FrameFault::Crc) => Err(DecodeFault::Crc),
+        })
     }
 }
 
