@@ -40,18 +40,33 @@ fn poses_round_trip_within_the_wire_resolution_and_none_is_lost() {
     let seen = read_until(&mut mon, |s, _| s.samples.len() >= 400);
     assert!(seen.errors.is_empty(), "{:?}", seen.errors);
     let robot_from_device = mount.robot_from_device();
+    // Every frame the device got onto the line arrives, in order. (On a loaded machine the
+    // test's reader may be descheduled until the pseudo-terminal is full; the frames the line
+    // then refused never reached the driver, and the device says which.)
+    let unsent: BTreeSet<u32> = peer.status().unsent.into_iter().collect();
+    let mut gaps = 0u64;
     for (a, b) in seen.samples.iter().zip(&seen.samples[1..]) {
-        assert_eq!(b.seq, a.seq + 1, "consecutive frames, oldest first");
-        assert_ne!(a.bone, b.bone, "one frame per bone per period");
+        let missing: Vec<u32> = (a.seq + 1..b.seq).collect();
+        assert!(
+            b.seq > a.seq && missing.iter().all(|s| unsent.contains(s)),
+            "consecutive frames, oldest first: {} then {} (the line refused {unsent:?})",
+            a.seq,
+            b.seq
+        );
+        gaps += missing.len() as u64;
+        if missing.is_empty() {
+            assert_ne!(a.bone, b.bone, "one frame per bone per period");
+        }
         assert!(b.stamp_ns >= a.stamp_ns);
     }
     for s in &seen.samples {
         assert_is_frame(s, &robot_from_device);
     }
     let stats = mon.stats();
-    assert_eq!(
-        (stats.lost, stats.crc_errors, stats.overflowed),
-        (0, 0, 0),
+    assert_eq!(stats.lost, gaps, "{stats:?}");
+    // A frame the line refused in part arrives damaged: only those.
+    assert!(
+        stats.crc_errors + stats.header_errors <= unsent.len() as u64 && stats.overflowed == 0,
         "{stats:?}"
     );
     // The stamp is the read's time less the declared 3 ms latency.

@@ -40,7 +40,7 @@ impl Format {
 
 /// Why a decoder dropped a frame it had found the sync of.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FrameFault {
+pub enum Reject {
     /// Version, type or length impossible (or a frame of the other direction).
     Header,
     /// CRC mismatch.
@@ -125,7 +125,7 @@ impl FrameDecoder {
     }
 
     /// The next frame or fault in the buffered bytes; `None` when more bytes are needed.
-    pub fn next_frame(&mut self) -> Option<Result<Frame<'_>, FrameFault>> {
+    pub fn next_frame(&mut self) -> Option<Result<Frame<'_>, Reject>> {
         let sync = self.format.sync;
         let avail = &self.buf[self.start..self.end];
         let Some(at) = avail.windows(2).position(|w| w == sync) else {
@@ -147,7 +147,7 @@ impl FrameDecoder {
             || (self.format.payload_len)(kind) != Some(len)
         {
             self.start += 1;
-            return Some(Err(FrameFault::Header));
+            return Some(Err(Reject::Header));
         }
         let total = HEADER_LEN + len + CRC_LEN;
         if avail.len() < total {
@@ -156,7 +156,7 @@ impl FrameDecoder {
         let frame = &avail[..total];
         if CRC32C.checksum(&frame[2..HEADER_LEN + len]) != u32_at(frame, HEADER_LEN + len) {
             self.start += 1;
-            return Some(Err(FrameFault::Crc));
+            return Some(Err(Reject::Crc));
         }
         let seq = u16_at(frame, 5);
         let from = self.start + HEADER_LEN;

@@ -72,6 +72,9 @@ pub struct MonitorPeerStatus {
     pub rate_hz: u16,
     /// Sequence numbers of the frames sent damaged (bit flipped or bytes lost).
     pub damaged: Vec<u32>,
+    /// Sequence numbers of the frames the line refused, whole or in part (the host had stopped
+    /// reading and the pseudo-terminal was full: lost before the driver could see them).
+    pub unsent: Vec<u32>,
     /// Sequence number of the newest frame sent.
     pub last_seq: Option<u32>,
     /// The thread ended (the cable pulled, or the host end closed).
@@ -363,18 +366,30 @@ impl Device {
         }
         let damaged = corrupt || drop_bytes > 0;
         let bytes = &frame[drop_bytes.min(POSE_FRAME_LEN)..];
-        port.write_all(&garbage)
+        let written = match port
+            .write_all(&garbage)
             .and_then(|()| port.write_all(bytes))
-            .or_else(|e| match e.kind() {
-                // The host stopped reading and the line is full: the frame is lost.
-                io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock => Ok(()),
-                _ => Err(e),
-            })?;
+        {
+            Ok(()) => true,
+            // The host stopped reading and the line is full: the frame is lost.
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock
+                ) =>
+            {
+                false
+            }
+            Err(e) => return Err(e),
+        };
         let mut st = lock(&shared.status);
         st.frames += 1;
         st.last_seq = Some(seq);
         if damaged {
             st.damaged.push(seq);
+        }
+        if !written {
+            st.unsent.push(seq);
         }
         Ok(())
     }

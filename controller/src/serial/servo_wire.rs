@@ -29,7 +29,7 @@ pub const VERSION: u8 = 2;
 
 /// The frame layout shared with the other binary protocol ([`super::frame`]).
 pub use super::frame::{CRC_LEN, DECODER_CAPACITY, HEADER_LEN};
-use super::frame::{Format, FrameDecoder, FrameFault, u16_at, u32_at};
+use super::frame::{Format, FrameDecoder, Reject, u16_at, u32_at};
 
 /// This protocol's frames: its sync bytes, version and frame types.
 const FORMAT: Format = Format {
@@ -367,8 +367,8 @@ impl Decoder {
     pub fn next_frame(&mut self) -> Option<Result<Message, DecodeFault>> {
         Some(match self.frames.next_frame()? {
             Ok(f) => decode_payload(f.kind, f.seq, f.payload).ok_or(DecodeFault::Content),
-            Err(FrameFault::Header) => Err(DecodeFault::Header),
-            Err(FrameFault::Crc) => Err(DecodeFault::Crc),
+            Err(Reject::Header) => Err(DecodeFault::Header),
+            Err(Reject::Crc) => Err(DecodeFault::Crc),
         })
     }
 }
