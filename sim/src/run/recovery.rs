@@ -177,6 +177,9 @@ enum State {
     Registering { bone: usize, old: Option<u64> },
     /// Reset, accept, resume.
     Operating { bone: usize },
+    /// A recovery failed (its report says why): the operating room stops trying, the arm stays
+    /// stopped.
+    Failed,
 }
 
 /// The operating room's recovery from bone-motion stops, one after another.
@@ -325,7 +328,7 @@ impl Recovery {
                         rep.true_move_mm = true_move * 1e3;
                         rep.true_move_deg = angle.to_degrees();
                         rep.failure = Some(e);
-                        self.state = State::Watching;
+                        self.state = State::Failed;
                     }
                     (_, None) => self.state = State::Watching,
                 }
@@ -348,6 +351,7 @@ impl Recovery {
                 }
                 self.state = State::Operating { bone };
             }
+            State::Failed => {}
             State::Operating { bone } => {
                 if now.saturating_sub(self.last_press) < PRESS_EVERY_NS {
                     return;
