@@ -1,8 +1,9 @@
 //! The frame layout our binary serial protocols share (the joint-servo link and the bone
 //! monitor, docs/serial.md): `SYNC SYNC | version | type | length | seq u16 LE | payload |
 //! CRC-32C LE` over version … payload. Each protocol has its own sync bytes, version and frame
-//! types ([`Format`]); this module seals frames and finds them in a byte stream
-//! ([`FrameDecoder`]), the protocols decode the payloads. Allocation-free.
+//! types ([`Format`]); this module seals frames, finds them in a byte stream
+//! ([`FrameDecoder`]) and hands their payloads to the protocol's decoding ([`Decoder`]).
+//! Allocation-free.
 
 use super::servo_wire::CRC32C;
 
@@ -182,4 +183,70 @@ pub fn u32_at(b: &[u8], i: usize) -> u32 {
 /// Little-endian `i32` at `b[i..]`.
 pub fn i32_at(b: &[u8], i: usize) -> i32 {
     i32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]])
+}
+
+/// Why a protocol's decoder dropped bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DecodeFault {
+    /// Sync found, but version, type or length impossible (or a frame of the other direction).
+    Header,
+    /// CRC mismatch.
+    Crc,
+    /// CRC good, a field out of range (the protocol's payload checks: an unknown drive state,
+    /// a reserved bit set, a bone id or quaternion out of range, an unknown command).
+    Content,
+}
+
+/// A protocol's decoder: [`FrameDecoder`] and the protocol's payload decoding (`decode`:
+/// frame type, sequence number, payload → message, `None` for a field out of range). Each wire
+/// names its instance (`servo_wire::Decoder`, `monitor_wire::Decoder`) and its constructors.
+#[derive(Debug, Clone)]
+pub struct Decoder<M> {
+    frames: FrameDecoder,
+    decode: fn(u8, u16, &[u8]) -> Option<M>,
+}
+
+impl<M> Decoder<M> {
+    /// A decoder of `format`'s frames of type `expect`, their payloads decoded by `decode`.
+    pub fn new(format: Format, expect: u8, decode: fn(u8, u16, &[u8]) -> Option<M>) -> Self {
+        Self {
+            frames: FrameDecoder::new(format, expect),
+            decode,
+        }
+    }
+
+    /// Bytes skipped while hunting for sync, since creation.
+    pub fn skipped(&self) -> u64 {
+        self.frames.skipped()
+    }
+
+    /// Drops everything buffered.
+    pub fn clear(&mut self) {
+        self.frames.clear();
+    }
+
+    /// Free room to read into ([`FrameDecoder::space`]).
+    pub fn space(&mut self) -> &mut [u8] {
+        self.frames.space()
+    }
+
+    /// Marks `n` bytes of [`space`](Self::space) as received.
+    pub fn filled(&mut self, n: usize) {
+        self.frames.filled(n);
+    }
+
+    /// Copies `bytes` in; returns how many fit.
+    pub fn push(&mut self, bytes: &[u8]) -> usize {
+        self.frames.push(bytes)
+    }
+
+    /// The next message or fault in the buffered bytes; `None` when more bytes are needed.
+    pub fn next_frame(&mut self) -> Option<Result<M, DecodeFault>> {
+        let decode = self.decode;
+        Some(match self.frames.next_frame()? {
+            Ok(f) => decode(f.kind, f.seq, f.payload).ok_or(DecodeFault::Content),
+            Err(Reject::Header) => Err(DecodeFault::Header),
+            Err(Reject::Crc) => Err(DecodeFault::Crc),
+        })
+    }
 }

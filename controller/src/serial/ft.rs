@@ -132,13 +132,6 @@ impl AtiSensor {
     /// Blocks up to `cfg.open_timeout_ms`: call it before the loop starts.
     pub fn open(cfg: AtiConfig) -> Result<Self, OpenError> {
         cfg.validate()?;
-        if cfg.port.is_empty() {
-            return Err(OpenError::Config {
-                link: LINK,
-                field: "port",
-                why: "no serial device given",
-            });
-        }
         let port = RawPort::open(LINK, &cfg.port, cfg.baud)?;
         Self::start(port, cfg)
     }

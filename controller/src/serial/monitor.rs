@@ -267,13 +267,6 @@ impl SerialBoneMonitor {
     /// before the loop.
     pub fn open(cfg: MonitorConfig) -> Result<Self, OpenError> {
         cfg.validate()?;
-        if cfg.port.is_empty() {
-            return Err(OpenError::Config {
-                link: LINK,
-                field: "port",
-                why: "no serial device given",
-            });
-        }
         let port = RawPort::open(LINK, &cfg.port, cfg.baud)?;
         Self::start(port, cfg)
     }

@@ -24,8 +24,16 @@ pub struct RawPort {
 
 impl RawPort {
     /// Opens `path` at `baud`, 8 data bits, no parity, one stop bit, no flow control, in
-    /// exclusive mode, then switches it to non-blocking and discards stale input.
+    /// exclusive mode, then switches it to non-blocking and discards stale input. An empty
+    /// `path` is a configuration error of the link's `port` field.
     pub fn open(link: Link, path: &str, baud: u32) -> Result<Self, OpenError> {
+        if path.is_empty() {
+            return Err(OpenError::Config {
+                link,
+                field: "port",
+                why: "no serial device given",
+            });
+        }
         let tty = serialport::new(path, baud)
             .data_bits(DataBits::Eight)
             .parity(Parity::None)
@@ -256,6 +264,20 @@ impl<const N: usize> TxQueue<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_empty_device_path_is_the_links_port_field_not_an_os_error() {
+        for link in [Link::ForceSensor, Link::Servo, Link::BoneMonitor] {
+            assert!(matches!(
+                RawPort::open(link, "", 115_200),
+                Err(OpenError::Config {
+                    link: l,
+                    field: "port",
+                    ..
+                }) if l == link
+            ));
+        }
+    }
 
     #[test]
     fn supersede_replaces_an_unsent_frame_only() {

@@ -79,13 +79,6 @@ impl ServoLink {
     /// a fault acknowledges one. Blocks up to `cfg.open_timeout_ms`: call it before the loop.
     pub fn open(cfg: ServoConfig) -> Result<Self, OpenError> {
         cfg.validate_fields()?;
-        if cfg.port.is_empty() {
-            return Err(OpenError::Config {
-                link: LINK,
-                field: "port",
-                why: "no serial device given",
-            });
-        }
         let port = RawPort::open(LINK, &cfg.port, cfg.baud)?;
         Self::start(port, cfg)
     }

@@ -27,9 +27,9 @@ pub const SYNC: [u8; 2] = [0xA5, 0x5A];
 /// Protocol version carried in every frame.
 pub const VERSION: u8 = 2;
 
+use super::frame::{self, Format, u16_at, u32_at};
 /// The frame layout shared with the other binary protocol ([`super::frame`]).
-pub use super::frame::{CRC_LEN, DECODER_CAPACITY, HEADER_LEN};
-use super::frame::{Format, FrameDecoder, Reject, u16_at, u32_at};
+pub use super::frame::{CRC_LEN, DECODER_CAPACITY, DecodeFault, HEADER_LEN};
 
 /// This protocol's frames: its sync bytes, version and frame types.
 const FORMAT: Format = Format {
@@ -302,74 +302,20 @@ fn payload_len(kind: u8) -> Option<usize> {
     }
 }
 
-/// Why the decoder dropped bytes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum DecodeFault {
-    /// Sync found, but version, type or length impossible (or a frame of the other direction).
-    Header,
-    /// CRC mismatch.
-    Crc,
-    /// CRC good, a field out of range (unknown drive state, a reserved flag set).
-    Content,
-}
-
-/// Finds this protocol's frames of one type in a byte stream ([`FrameDecoder`]: feed it with
-/// [`space`](Self::space) + [`filled`](Self::filled) or [`push`](Self::push), then call
-/// [`next_frame`](Self::next_frame) until it returns `None`) and decodes their payloads.
-#[derive(Debug, Clone)]
-pub struct Decoder {
-    frames: FrameDecoder,
-}
+/// Finds this protocol's frames of one type in a byte stream and decodes their payloads
+/// ([`frame::Decoder`]: feed it with `space` + `filled` or `push`, then call `next_frame`
+/// until it returns `None`).
+pub type Decoder = frame::Decoder<Message>;
 
 impl Decoder {
     /// A decoder for states (the host side).
     pub fn for_states() -> Self {
-        Self::new(TYPE_STATE)
+        Self::new(FORMAT, TYPE_STATE, decode_payload)
     }
 
     /// A decoder for setpoints (the servo side).
     pub fn for_setpoints() -> Self {
-        Self::new(TYPE_SETPOINT)
-    }
-
-    fn new(expect: u8) -> Self {
-        Self {
-            frames: FrameDecoder::new(FORMAT, expect),
-        }
-    }
-
-    /// Bytes skipped while hunting for sync, since creation.
-    pub fn skipped(&self) -> u64 {
-        self.frames.skipped()
-    }
-
-    /// Drops everything buffered.
-    pub fn clear(&mut self) {
-        self.frames.clear();
-    }
-
-    /// Free room to read into ([`FrameDecoder::space`]).
-    pub fn space(&mut self) -> &mut [u8] {
-        self.frames.space()
-    }
-
-    /// Marks `n` bytes of [`space`](Self::space) as received.
-    pub fn filled(&mut self, n: usize) {
-        self.frames.filled(n);
-    }
-
-    /// Copies `bytes` in; returns how many fit.
-    pub fn push(&mut self, bytes: &[u8]) -> usize {
-        self.frames.push(bytes)
-    }
-
-    /// The next message or fault in the buffered bytes; `None` when more bytes are needed.
-    pub fn next_frame(&mut self) -> Option<Result<Message, DecodeFault>> {
-        Some(match self.frames.next_frame()? {
-            Ok(f) => decode_payload(f.kind, f.seq, f.payload).ok_or(DecodeFault::Content),
-            Err(Reject::Header) => Err(DecodeFault::Header),
-            Err(Reject::Crc) => Err(DecodeFault::Crc),
-        })
+        Self::new(FORMAT, TYPE_SETPOINT, decode_payload)
     }
 }
 
