@@ -635,16 +635,9 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
         let cfg = DigitizerConfig {
             points: opts.points,
             regions: Vec::new(),
-            noise_95_m: opts.noise_mm * 1e-3,
             outlier_fraction: opts.outliers,
             landmark_error_m: opts.landmark_error_mm * 1e-3,
-            seed: opts.seed.wrapping_mul(31).wrapping_add(i as u64),
-            cartilage_layer: opts
-                .world
-                .cartilage
-                .enabled
-                .then_some(opts.world.cartilage.layer),
-            ..DigitizerConfig::default()
+            ..digitizer(opts, opts.seed.wrapping_mul(31).wrapping_add(i as u64))
         };
         let case = Digitizer::new(&tb.shape)
             .digitize(&pose, &cfg)
@@ -727,19 +720,12 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
             .enumerate()
             .map(|(i, (tb, pose))| RecoveryBone::new(tb, i, *pose))
             .collect();
-        let digitizer = DigitizerConfig {
-            noise_95_m: opts.noise_mm * 1e-3,
-            seed: opts.seed.wrapping_mul(31).wrapping_add(0x5e),
-            cartilage_layer: opts
-                .world
-                .cartilage
-                .enabled
-                .then_some(opts.world.cartilage.layer),
-            ..DigitizerConfig::default()
-        };
         let specs: Vec<RegistrarSpec> = specs.clone();
         (
-            Recovery::new(bones, digitizer),
+            Recovery::new(
+                bones,
+                digitizer(opts, opts.seed.wrapping_mul(31).wrapping_add(0x5e)),
+            ),
             Reregistrars {
                 last: specs.iter().map(RegistrarSpec::result).collect(),
                 specs,
@@ -910,6 +896,21 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
             .collect(),
         ct_model_error,
     })
+}
+
+/// The surgery's digitizer, seeded `seed`: its instrument noise and the world's cartilage
+/// layer (the first registration's and every re-registration's points).
+fn digitizer(opts: &SurgeryOptions, seed: u64) -> DigitizerConfig {
+    DigitizerConfig {
+        noise_95_m: opts.noise_mm * 1e-3,
+        seed,
+        cartilage_layer: opts
+            .world
+            .cartilage
+            .enabled
+            .then_some(opts.world.cartilage.layer),
+        ..DigitizerConfig::default()
+    }
 }
 
 /// True when a plane meets the 1 mm / 1° goal (a plane that was not measured does not).
