@@ -16,8 +16,8 @@ use controller::registration_intake::FixedRegistrations;
 use controller::telemetry;
 use criterion::{Criterion, criterion_group, criterion_main};
 use crossbeam_channel::bounded;
-use registration::ipc::{Isolation, Publisher, Subscriber, config, monotonic_ns};
-use registration::wire::{Bone, ModelId, PublisherId, RegistrationMsg, RegistrationSummary};
+use wire::ipc::{Isolation, Publisher, Subscriber, config, monotonic_ns};
+use wire::{Bone, ModelId, PublisherId, RegistrationMsg, RegistrationSummary};
 
 fn data(p: &str) -> std::path::PathBuf {
     std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -128,7 +128,11 @@ impl Milling {
 }
 
 fn cycle(c: &mut Criterion) {
-    let plan = BonePlan::load(&data("plans/tibia.toml")).expect("plan");
+    let plan = BonePlan::load(
+        &data("plans/tibia.toml"),
+        registration::io::read_model_points,
+    )
+    .expect("plan");
     let mut m = Milling::new(&plan);
     // Only cycles while executing count: the tibia's 770 s of motion is fewer cycles than
     // criterion runs, so when the job ends a fresh controller is set up (untimed).

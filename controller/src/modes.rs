@@ -17,8 +17,8 @@
 //! and logs every [`Transition`] with its [`Cause`]. Refused operator commands come back as
 //! [`Refusal`]s so the operator hears why. Allocation-free and `Copy` throughout.
 
-use registration::wire::Bone;
 use serde::Serialize;
+use wire::Bone;
 
 /// The controller's mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

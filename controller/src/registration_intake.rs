@@ -22,9 +22,7 @@
 //!
 //! Allocation-free; `Copy` types only (and the bindings, fixed-capacity).
 
-use registration::wire::{
-    Bone, ModelId, PublisherId, RegistrationMsg, ValidRegistration, WireError,
-};
+use wire::{Bone, ModelId, PublisherId, RegistrationMsg, ValidRegistration, WireError};
 
 /// The most model files one bone's registrations may be of (the plan's model and its
 /// `registration_models`).
@@ -425,7 +423,7 @@ impl RegistrationSource for FixedRegistrations {
 mod tests {
     use super::*;
     use nalgebra::{Isometry3, Vector3};
-    use registration::wire::RegistrationSummary;
+    use wire::RegistrationSummary;
 
     const A: PublisherId = PublisherId { id: 11, pid: 100 };
     const B: PublisherId = PublisherId { id: 22, pid: 200 };
@@ -502,7 +500,7 @@ mod tests {
         let mut intake = RegistrationIntake::new(&bound(&[Bone::Femur]), 500_000_000);
         // What `tka-register` publishes when its verdict says invalid: FLAG_VALID clear.
         let mut invalid = msg(Bone::Femur, 1);
-        invalid.flags &= !registration::wire::FLAG_VALID;
+        invalid.flags &= !wire::FLAG_VALID;
         invalid.checksum = invalid.compute_checksum();
         src.publish(Bone::Femur, invalid);
         let ev = intake.update(&mut src, 0);

@@ -14,9 +14,9 @@ use controller::modes::{Mode, OperatorCommand as Op};
 use controller::registration_intake::{FixedRegistrations, LinkStatus};
 use controller::rt::StepClock;
 use controller::telemetry::Telemetry;
-use registration::wire::Bone;
-use registration::wire::PublisherId;
 use rig::{Rig, Script, id_of, registration, registration_from, rig_for, start_when_ready};
+use wire::Bone;
+use wire::PublisherId;
 
 /// Runs the rig's loop on `clock` (kept by the caller, so time goes on across calls).
 fn run_on(
@@ -600,7 +600,11 @@ fn re_register_mid_job(
 ) {
     let spun = |p: &mut controller::app::PlannedBone| {
         let Some(spin) = first_spin_rad else { return };
-        let mut plan = controller::app::BonePlan::load(&rig::data("plans/tibia.toml")).unwrap();
+        let mut plan = controller::app::BonePlan::load(
+            &rig::data("plans/tibia.toml"),
+            registration::io::read_model_points,
+        )
+        .unwrap();
         plan.plan.planes[0].tool_spin_rad = Some(spin);
         *p = plan_bone(&plan, &Puma560::corke(), &first, p.registration_id).unwrap();
     };

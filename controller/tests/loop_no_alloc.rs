@@ -12,7 +12,7 @@ use controller::modes::{JogMode, Mode, OperatorCommand as Op};
 use controller::registration_intake::FixedRegistrations;
 use controller::rt::StepClock;
 use controller::rt::alloc::{AllocCounts, CountingAllocator, count_this_thread, counts};
-use registration::wire::{Bone, RegistrationMsg};
+use wire::{Bone, RegistrationMsg};
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator;

@@ -44,7 +44,13 @@ fn clearance(p: &PlannedBone, volumes: &[&PlannedBone], radius_m: f64) -> (f64, 
 fn the_planned_moves_outside_the_material_clear_both_bones() {
     let plans: Vec<BonePlan> = ["femur.toml", "tibia.toml"]
         .iter()
-        .map(|f| BonePlan::load(&rig::data(&format!("plans/{f}"))).unwrap())
+        .map(|f| {
+            BonePlan::load(
+                &rig::data(&format!("plans/{f}")),
+                registration::io::read_model_points,
+            )
+            .unwrap()
+        })
         .collect();
     let planned: Vec<PlannedBone> = plans
         .iter()

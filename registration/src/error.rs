@@ -2,7 +2,7 @@
 //! registration pipeline, the command line and iceoryx2 set-up.
 //!
 //! Errors about files name the file, the line (when the format has lines) and the field.
-//! The loop-side errors of the wire message are [`crate::wire::WireError`] (`Copy`, no strings).
+//! The loop-side errors of the wire message are [`wire::WireError`] (`Copy`, no strings).
 
 use std::path::PathBuf;
 
@@ -136,6 +136,9 @@ pub enum Error {
     /// iceoryx2 set-up or transport failed.
     #[error("iceoryx2: {0}")]
     Ipc(String),
+    /// The wire crate's set-up or file errors (a port, a model's bytes).
+    #[error(transparent)]
+    Wire(#[from] wire::Error),
 }
 
 impl Error {

@@ -14,7 +14,8 @@
 //! - [`reregister`]: the quick re-registration after the bone moved ([`reregister::reregister`],
 //!   from the previous registration and 10–30 new points).
 //! - [`report`], [`itk`]: `INIT.json`/`RESULT.json` and the ITK transform file.
-//! - [`wire`], [`ipc`]: the message and its iceoryx2 publisher, subscriber and liveness monitor.
+//! - [`wire`], [`ipc`]: the message and its iceoryx2 publisher, subscriber and liveness monitor
+//!   (the `wire` crate, re-exported: the controller uses it without this crate).
 //! - [`synthetic`]: generated femur and tibia and a simulated digitizer (tests, benches,
 //!   `tka-register experiment`).
 //!
@@ -32,7 +33,6 @@ pub mod experiment;
 pub mod geometry;
 pub mod icp;
 pub mod io;
-pub mod ipc;
 pub mod itk;
 pub mod landmarks;
 pub mod prepared;
@@ -43,7 +43,9 @@ pub mod restarts;
 pub mod surface;
 pub mod synthetic;
 pub mod verdict;
-pub mod wire;
 
+/// The wire crate, under the names this crate gave its modules before it was split out:
+/// `registration::wire::Bone`, `registration::ipc::Publisher`.
+pub use ::wire::{self, ipc};
 pub use error::Error;
 pub use reregister::{QuickOptions, Reregistration, reregister};

@@ -8,11 +8,11 @@
 //! become mode changes.
 
 use crossbeam_channel::{Receiver, Sender};
-use registration::wire::Bone;
 use safety::{
     CutConstraint, Decision, Gate, GateInput, Jog, JogInput, JogStatus, MotionContext, Outcome,
     Reason, RegistrationStatus,
 };
+use wire::Bone;
 
 use super::bone_motion::BoneMotionTrack;
 use super::exec::Exec;

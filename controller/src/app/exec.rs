@@ -17,8 +17,8 @@
 //! Allocation-free.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use registration::wire::Bone;
 use safety::{Gate, Joints};
+use wire::Bone;
 
 use super::ControllerConfig;
 use super::cycle::bone_index;

@@ -32,8 +32,8 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
 use iceoryx2::config::Config;
 use nalgebra::Isometry3;
-use registration::ipc::{Liveness, LivenessMonitor, Subscriber, monotonic_ns};
-use registration::wire::{Bone, ModelId, RegistrationMsg};
+use wire::ipc::{Liveness, LivenessMonitor, Subscriber, monotonic_ns};
+use wire::{Bone, ModelId, RegistrationMsg};
 
 use super::AppError;
 use super::cycle::bone_index;
@@ -416,7 +416,7 @@ mod tests {
 
     #[test]
     fn a_supervisor_that_stops_writing_loses_the_publisher() {
-        use registration::wire::{PublisherId, RegistrationSummary};
+        use wire::{PublisherId, RegistrationSummary};
         let model = ModelId::of_bytes(b"tibia");
         let mut intake =
             RegistrationIntake::new(&[BoneBinding::new(Bone::Tibia, model)], 1_000_000_000);

@@ -10,12 +10,16 @@
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3, Vector2};
-use registration::wire::{Bone, ModelId, model_identity};
 use safety::{BoneVolume, CutConstraint};
+use wire::{Bone, ModelId, model_identity};
 
 use crate::kinematics::Puma560;
 use crate::path::{ReachOptions, Trajectory, plan_trajectory};
 use crate::plan::Plan;
+
+/// Reads a bone model file's points (CT frame, m). The loop's crate parses no mesh format: the
+/// executable hands it the reader (`registration::io::read_model_points`: PLY, STL, CSV, XYZ).
+pub type ReadModel = fn(&std::path::Path) -> Result<Vec<Point3<f64>>, String>;
 
 /// A bone's plan and model, loaded once at start-up.
 #[derive(Debug, Clone)]
@@ -31,10 +35,14 @@ pub struct BonePlan {
 }
 
 impl BonePlan {
-    /// Loads a plan and its bone model, and takes the identity of every model file it names.
-    pub fn load(path: &std::path::Path) -> Result<BonePlan, crate::app::AppError> {
+    /// Loads a plan and its bone model (with `read_model`), and takes the identity of every
+    /// model file it names.
+    pub fn load(
+        path: &std::path::Path,
+        read_model: ReadModel,
+    ) -> Result<BonePlan, crate::app::AppError> {
         let plan = Plan::load(path).map_err(|e| crate::app::AppError::Plan(e.to_string()))?;
-        let model = registration::io::read_model(&plan.model).map_err(|e| {
+        let model = read_model(&plan.model).map_err(|e| {
             crate::app::AppError::Plan(format!(
                 "{}: model {}: {e}",
                 path.display(),
@@ -51,7 +59,7 @@ impl BonePlan {
             .collect::<Result<Vec<_>, _>>()?;
         Ok(BonePlan {
             plan,
-            model_m: Arc::new(model.points),
+            model_m: Arc::new(model),
             models,
         })
     }
@@ -93,7 +101,7 @@ pub const BONE_VOLUME_MARGIN_M: f64 = 0.001;
 pub struct PlannedBone {
     /// The bone.
     pub bone: Bone,
-    /// Identity of the registration it was planned for ([`registration::wire::ValidRegistration::id`];
+    /// Identity of the registration it was planned for ([`wire::ValidRegistration::id`];
     /// 0: the plan's default placement).
     pub registration_id: u64,
     /// The registration's `robot_from_ct`.

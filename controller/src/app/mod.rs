@@ -18,7 +18,7 @@ pub mod shutdown;
 pub use cycle::{Controller, Io, StepReport};
 pub use inputs::InputSource;
 pub use job::{
-    BONE_VOLUME_MARGIN_M, BonePlan, PlanFailure, PlannedBone, bone_volume, plan_bone,
+    BONE_VOLUME_MARGIN_M, BonePlan, PlanFailure, PlannedBone, ReadModel, bone_volume, plan_bone,
     plane_centres_ct,
 };
 pub use runner::{LoopHooks, LoopLimits, LoopReport, NoHooks, run_loop};

@@ -11,8 +11,8 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use crossbeam_channel::bounded;
-use registration::ipc::Isolation;
 use serde::Serialize;
+use wire::ipc::Isolation;
 
 use super::ipc::{IpcRegistrations, LinkBoard, spawn_background};
 use super::runner::{DelayableClock, EndReason, LoopHooks, LoopLimits, run_loop};
@@ -33,6 +33,8 @@ use crate::telemetry::{self, RunSummary};
 pub struct SessionConfig {
     /// Plan files, in the order their bones are cut.
     pub plans: Vec<PathBuf>,
+    /// Reads the plans' model files (the executable's mesh reader).
+    pub read_model: super::ReadModel,
     /// Control rate, Hz.
     pub rate_hz: f64,
     /// Registration service name (`tka-register --publish --service`).
@@ -277,7 +279,7 @@ where
     let plans = cfg
         .plans
         .iter()
-        .map(|p| BonePlan::load(p))
+        .map(|p| BonePlan::load(p, cfg.read_model))
         .collect::<Result<Vec<_>, _>>()?;
     let tool = plans[0].plan.tool;
     if let Some(other) = plans.iter().find(|p| p.plan.tool != tool) {
@@ -309,7 +311,7 @@ where
 
     let isolation = cfg.isolation.clone().or_else(Isolation::from_env);
     let ipc_config =
-        registration::ipc::config(isolation.as_ref()).map_err(|e| AppError::Ipc(e.to_string()))?;
+        wire::ipc::config(isolation.as_ref()).map_err(|e| AppError::Ipc(e.to_string()))?;
 
     // Telemetry and its logger.
     let summary_slot: Arc<std::sync::Mutex<Option<RunSummary>>> = Arc::default();

@@ -131,7 +131,7 @@ pub fn write_svgs(
             continue;
         };
         let path = dir.join(format!("{}.svg", plane.name));
-        registration::io::write_atomic(&path, plane_svg(plane, pp).as_bytes())?;
+        wire::files::write_atomic(&path, plane_svg(plane, pp).as_bytes())?;
         out.push(path);
     }
     Ok(out)

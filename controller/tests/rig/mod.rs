@@ -14,7 +14,7 @@ use controller::registration_intake::FixedRegistrations;
 use controller::telemetry::{self, Telemetry};
 use crossbeam_channel::{Receiver, bounded};
 use nalgebra::Isometry3;
-use registration::wire::{PublisherId, RegistrationMsg, RegistrationSummary};
+use wire::{PublisherId, RegistrationMsg, RegistrationSummary};
 
 pub fn data(path: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -113,7 +113,13 @@ pub fn rig_built(
 ) -> Rig {
     let plans: Vec<BonePlan> = plan_files
         .iter()
-        .map(|f| BonePlan::load(&data(&format!("plans/{f}"))).unwrap())
+        .map(|f| {
+            BonePlan::load(
+                &data(&format!("plans/{f}")),
+                registration::io::read_model_points,
+            )
+            .unwrap()
+        })
         .collect();
     let tool = plans[0].plan.tool;
     let arm = Puma560::corke().with_tool(tool.flange_from_tool);

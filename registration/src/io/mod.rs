@@ -9,7 +9,6 @@
 //! (whitespace- or comma-separated). The PLY vertex property `region` (`uchar`) carries the
 //! accessibility labels of the simulator's bones (see [`Model::regions`]).
 
-pub mod atomic;
 mod ply;
 mod ply_fast;
 mod points;
@@ -19,9 +18,10 @@ use crate::Error;
 use nalgebra::{Point3, Vector3};
 use std::path::Path;
 
-pub use atomic::{write_atomic, write_atomic_with};
 pub use ply::{PlyEncoding, write_ply};
 pub use points::write_points_csv;
+/// Result files are written atomically by the wire crate's writer, which the controller uses too.
+pub use wire::files::{write_atomic, write_atomic_with};
 
 /// Millimetres per metre: the one conversion at the file boundary.
 pub const MM_PER_M: f64 = 1000.0;
@@ -72,6 +72,14 @@ fn kind_of(path: &Path) -> Result<Kind, Error> {
 
 fn read_bytes(path: &Path) -> Result<Vec<u8>, Error> {
     std::fs::read(path).map_err(|e| Error::io(path, e))
+}
+
+/// The model's points only, the error as its message: the reader the controller's sessions are
+/// handed (`controller::app::ReadModel`), so that the loop's crate parses no file format.
+pub fn read_model_points(path: &Path) -> Result<Vec<Point3<f64>>, String> {
+    read_model(path)
+        .map(|m| m.points)
+        .map_err(|e| e.to_string())
 }
 
 /// Reads a bone model (PLY, STL, CSV or XYZ), millimetres in the file, metres out.

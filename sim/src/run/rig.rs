@@ -98,7 +98,8 @@ impl Theatre {
     ) -> Result<Theatre, Error> {
         let mut bones = Vec::new();
         for f in plan_files {
-            let plan = BonePlan::load(f).map_err(|e| Error::Setup(e.to_string()))?;
+            let plan = BonePlan::load(f, registration::io::read_model_points)
+                .map_err(|e| Error::Setup(e.to_string()))?;
             let shape = Bone::adult(kind_of(plan.bone()));
             let voxels = VoxelBone::for_plan(
                 &shape,

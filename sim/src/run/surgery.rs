@@ -736,6 +736,7 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
     });
     let progress = Arc::new(Progress::default());
     let session = SessionConfig {
+        read_model: registration::io::read_model_points,
         plans,
         rate_hz: opts.rate_hz,
         registration_service: service,

@@ -45,7 +45,9 @@ fn main() -> ExitCode {
             let line = e.to_string().replace('\n', " ");
             eprintln!("tka-register: error: {line}");
             match e {
-                Error::Ipc(_) | Error::Degenerate(_) => ExitCode::from(1),
+                Error::Ipc(_)
+                | Error::Wire(registration::wire::Error::Ipc(_))
+                | Error::Degenerate(_) => ExitCode::from(1),
                 Error::MovedTooFar { .. } => ExitCode::from(REFUSED),
                 _ => ExitCode::from(2),
             }

@@ -253,6 +253,7 @@ fn run_session(
 ) -> Result<(Run, Log), Error> {
     let log_path = dir.join("telemetry.jsonl");
     let session = SessionConfig {
+        read_model: registration::io::read_model_points,
         plans: vec![c.opts.tibia_plan.clone()],
         rate_hz: c.opts.rate_hz,
         registration_service: service,

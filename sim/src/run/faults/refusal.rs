@@ -210,6 +210,7 @@ pub(super) fn bad_plane(c: &Campaign) -> Result<FaultResult, Error> {
     let line = line_of(&text, bad).unwrap_or(0);
 
     let session = SessionConfig {
+        read_model: registration::io::read_model_points,
         plans: vec![file.clone()],
         rate_hz: c.opts.rate_hz,
         registration_service: registration::wire::DEFAULT_SERVICE.into(),

@@ -25,7 +25,7 @@
 //! processes inherit through `TKA_IPC_ROOT` / `TKA_IPC_PREFIX`.
 
 use crate::Error;
-use crate::wire::{Bone, PublisherId, RegistrationMsg, RegistrationSummary};
+use crate::msg::{Bone, PublisherId, RegistrationMsg, RegistrationSummary};
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
@@ -471,7 +471,7 @@ impl LivenessMonitor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::wire::ModelId;
+    use crate::msg::ModelId;
     use nalgebra::{Isometry3, Vector3};
 
     fn summary(bone: Bone) -> RegistrationSummary {

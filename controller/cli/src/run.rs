@@ -80,7 +80,7 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 10)]
     log_every: u32,
     /// Registration service (as `tka-register --publish --service`).
-    #[arg(long, default_value = registration::wire::DEFAULT_SERVICE)]
+    #[arg(long, default_value = wire::DEFAULT_SERVICE)]
     service: String,
     /// Operator service name.
     #[arg(long, default_value = controller::operator::DEFAULT_SERVICE)]
@@ -116,6 +116,7 @@ pub struct RunArgs {
 
 fn session_config(a: &RunArgs) -> SessionConfig {
     SessionConfig {
+        read_model: registration::io::read_model_points,
         plans: a.plan.clone(),
         rate_hz: a.rate,
         registration_service: a.service.clone(),
@@ -300,7 +301,7 @@ pub fn run(a: &RunArgs) -> ExitCode {
             }
         };
         // Atomically: a reader (or a crash) never sees half a STATS.json.
-        if let Err(e) = registration::io::write_atomic(path, (text + "\n").as_bytes()) {
+        if let Err(e) = wire::files::write_atomic(path, (text + "\n").as_bytes()) {
             eprintln!("tka-controller run: {}: {e}", path.display());
             return ExitCode::from(2);
         }

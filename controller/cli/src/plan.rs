@@ -111,7 +111,7 @@ fn plan(a: &PlanArgs) -> Result<(), String> {
     .map_err(|e| format!("{}: {e}", a.plan.display()))?;
     let json = passes_json(&plan, a, &robot_from_ct, &planned);
     let text = serde_json::to_string(&json).map_err(|e| e.to_string())?;
-    registration::io::write_atomic(&a.out, (text + "\n").as_bytes())
+    wire::files::write_atomic(&a.out, (text + "\n").as_bytes())
         .map_err(|e| format!("{}: {e}", a.out.display()))?;
     if let Some(dir) = &a.svg {
         svg::write_svgs(&plan.planes, &planned.passes, dir)

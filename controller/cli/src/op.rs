@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use clap::Args;
 use controller::operator::{self, parse_command};
-use registration::ipc::Isolation;
+use wire::ipc::Isolation;
 
 #[derive(Debug, Args)]
 pub struct OpArgs {
@@ -31,7 +31,7 @@ pub fn run(a: &OpArgs) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let config = match registration::ipc::config(Isolation::from_env().as_ref()) {
+    let config = match wire::ipc::config(Isolation::from_env().as_ref()) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("tka-controller op: {e}");

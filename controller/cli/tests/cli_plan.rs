@@ -8,7 +8,7 @@ use std::process::Command;
 use serde_json::Value;
 
 fn repo(p: &str) -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).join(p)
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../..")).join(p)
 }
 
 fn tmp(name: &str) -> PathBuf {

@@ -8,7 +8,7 @@ use std::process::Command;
 
 #[test]
 fn a_host_watchdog_over_20_ms_is_refused_naming_the_file_and_the_field() {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let dir = std::env::temp_dir().join(format!("tka-serial-config-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let good = std::fs::read_to_string(root.join("data/hardware/serial.toml")).unwrap();
@@ -63,7 +63,7 @@ fn a_host_watchdog_over_20_ms_is_refused_naming_the_file_and_the_field() {
 /// and `--bone-monitor-port` is refused off the serial backend rather than silently ignored.
 #[test]
 fn the_bone_monitor_table_is_checked_and_its_port_needs_the_serial_backend() {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let dir = std::env::temp_dir().join(format!("tka-monitor-config-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let good = std::fs::read_to_string(root.join("data/hardware/serial.toml")).unwrap();

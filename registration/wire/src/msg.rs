@@ -52,8 +52,17 @@ const CRC64: Crc<u64> = Crc::<u64>::new(&CRC_64_XZ);
 /// Domain separation of the registration identity's digest.
 const REGISTRATION_ID_DOMAIN: &[u8] = b"tka registration identity v2\0";
 
-/// Which bone a registration belongs to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+/// Which bone: of a registration, a plan, a model, a simulated patient. The one bone type of
+/// the workspace; on the wire it is one byte ([`Bone::from_u8`]), in files and on command lines
+/// its lower-case name ([`Bone::name`]; serde and clap's `ValueEnum` behind the features of
+/// those names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(rename_all = "lowercase")
+)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[repr(u8)]
 pub enum Bone {
     /// Distal femur.
@@ -87,6 +96,23 @@ impl Bone {
             "tibia" => Some(Bone::Tibia),
             _ => None,
         }
+    }
+
+    /// Both bones, femur first (the order of a knee's plans, reports and tables).
+    pub const ALL: [Bone; 2] = [Bone::Femur, Bone::Tibia];
+
+    /// A dense index, femur 0 and tibia 1: for per-bone arrays (`[T; 2]`).
+    pub fn index(self) -> usize {
+        match self {
+            Bone::Femur => 0,
+            Bone::Tibia => 1,
+        }
+    }
+}
+
+impl core::fmt::Display for Bone {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
@@ -167,7 +193,11 @@ impl PublisherId {
     pub fn random() -> PublisherId {
         let mut id = 0;
         while id == 0 {
-            id = rand::random::<u64>();
+            // The OS's random source; should it ever fail, the clock and the process id still
+            // make the identity differ from any earlier publisher's.
+            id = getrandom::u64().unwrap_or_else(|_| {
+                crate::ipc::monotonic_ns() ^ (u64::from(std::process::id()) << 40)
+            });
         }
         PublisherId {
             id,

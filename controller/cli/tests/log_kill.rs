@@ -15,8 +15,8 @@ use std::time::{Duration, Instant};
 
 use controller::modes::OperatorCommand;
 use controller::operator::{self, OperatorResponse};
-use registration::ipc::Isolation;
 use serde_json::Value;
+use wire::ipc::Isolation;
 
 /// Cycle records are sampled every this many cycles (1 kHz): 200 ms between them.
 const LOG_EVERY: u32 = 200;
@@ -34,7 +34,7 @@ impl Drop for Running {
 }
 
 fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
 fn run_command(iso: &Isolation, log: &Path, extra: &[&str]) -> Command {
@@ -61,7 +61,7 @@ fn run_command(iso: &Isolation, log: &Path, extra: &[&str]) -> Command {
 /// Sends `cmd` until the controller takes it (its service may not be up yet; a reset is
 /// refused until the gate allows it); the instant of the answer.
 fn until_taken(iso: &Isolation, cmd: OperatorCommand) -> Instant {
-    let config = registration::ipc::config(Some(iso)).unwrap();
+    let config = wire::ipc::config(Some(iso)).unwrap();
     let t0 = Instant::now();
     loop {
         // A long wait for the answer: a lost answer to a command that was carried out would
