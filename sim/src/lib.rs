@@ -5,7 +5,6 @@
 pub mod arm;
 pub mod basin;
 pub mod bone;
-pub mod clock;
 pub mod cutting;
 pub mod digitizer;
 pub mod error;

@@ -10,7 +10,7 @@ use safety::{
     RegistrationStatus, StopCategory, ToolKinematics, Wrench,
 };
 use sim::arm::{SimArm, SimArmParams};
-use sim::clock::SimClock;
+use controller::rt::StepClock;
 use sim::cutting::{ForceParams, World};
 use sim::ft::{FtParams, SimForceSensor};
 
@@ -34,7 +34,7 @@ struct Rig {
     gate: safety::Gate,
     arm: SimArm<Cartesian>,
     ft: SimForceSensor,
-    clock: SimClock,
+    clock: StepClock,
     world: sim::cutting::SharedWorld,
     cycle: u64,
     last: Option<WrenchSample>,
@@ -51,7 +51,7 @@ impl Rig {
             gate: safety::Gate::new(cfg).unwrap(),
             arm,
             ft,
-            clock: SimClock::new(0),
+            clock: StepClock::new(0),
             world,
             cycle: 0,
             last: None,

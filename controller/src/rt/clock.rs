@@ -29,19 +29,9 @@ impl Default for WallClock {
     }
 }
 
-/// `CLOCK_MONOTONIC` now, ns.
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux, so
-    // the call cannot fail and writes only `ts`.
-    unsafe {
-        libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts);
-    }
-    (ts.tv_sec as u64) * 1_000_000_000 + ts.tv_nsec as u64
-}
+/// `CLOCK_MONOTONIC` now, ns: the one definition, shared with the registration publisher's
+/// stamps (`wire::monotonic_ns`), so that the loop compares stamps on the same clock.
+pub use wire::monotonic_ns;
 
 fn sleep_until_abs(deadline_ns: u64) {
     let ts = libc::timespec {
@@ -77,7 +67,9 @@ impl Clock for WallClock {
 }
 
 /// A clock that only moves when waited on: simulated time for deterministic runs faster than
-/// real time, and for tests that step time exactly.
+/// real time (`tka-sim`, the simulated backends), and for tests that step time exactly.
+/// `wait_until(deadline)` sets the time to the deadline (never backwards): nothing in a
+/// simulated run reads a wall clock.
 #[derive(Debug, Clone, Default)]
 pub struct StepClock {
     now_ns: u64,
@@ -91,7 +83,7 @@ impl StepClock {
 
     /// Moves time forward by `ns` (an injected delay: a cycle that took that long).
     pub fn advance(&mut self, ns: u64) {
-        self.now_ns += ns;
+        self.now_ns = self.now_ns.saturating_add(ns);
     }
 }
 
@@ -129,6 +121,20 @@ mod tests {
         assert_eq!(c.now_ns(), 1_000);
         c.advance(7);
         assert_eq!(c.now_ns(), 1_007);
+    }
+
+    #[test]
+    fn step_clock_absolute_deadlines_do_not_drift() {
+        let mut c = StepClock::new(0);
+        let period = 1_000_000;
+        let mut deadline = 0;
+        for _ in 0..1000 {
+            deadline += period;
+            c.wait_until(deadline);
+        }
+        assert_eq!(c.now_ns(), 1_000 * period);
+        c.advance(u64::MAX);
+        assert_eq!(c.now_ns(), u64::MAX, "advancing saturates");
     }
 
     #[test]
