@@ -7,10 +7,10 @@
 
 pub mod hw;
 
-// Issue 4: arm model, resection plans, milling passes and trajectories.
-pub mod kinematics;
-pub mod path;
-pub mod plan;
+// The arm model and the offline planning are their own crates; re-exported under the names the
+// loop's users know (`controller::kinematics::Puma560`, `controller::plan::Plan`).
+pub use kinematics;
+pub use planning::{path, plan};
 
 // Issue 7: the real-time loop, its modes and interfaces.
 pub mod app;

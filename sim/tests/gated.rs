@@ -4,13 +4,13 @@
 #![allow(clippy::unwrap_used)] // a test: a failed unwrap is a failed run
 
 use controller::hw::{Clock, ForceSensor, RobotBackend, WrenchSample};
+use controller::rt::StepClock;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use safety::{
     GateConfig, GateInput, JOINTS, Jog, JogConfig, JogInput, JogMode, Joints, MotionContext,
     RegistrationStatus, StopCategory, ToolKinematics, Wrench,
 };
 use sim::arm::{SimArm, SimArmParams};
-use controller::rt::StepClock;
 use sim::cutting::{ForceParams, World};
 use sim::ft::{FtParams, SimForceSensor};
 

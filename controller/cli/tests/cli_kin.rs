@@ -32,7 +32,7 @@ fn oracle() -> Value {
     serde_json::from_str(
         &std::fs::read_to_string(concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/../tests/data/puma560.json"
+            "/../kinematics/tests/data/puma560.json"
         ))
         .unwrap(),
     )

@@ -6,8 +6,8 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use safety::Joints;
 
 use super::{SegmentKind, Trapezoid};
-use crate::kinematics::Config;
 use crate::plan::Plane;
+use kinematics::Config;
 
 /// One timed straight segment, robot frame.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -4,7 +4,7 @@
 //! function is safe to call from the 1 kHz loop.
 //!
 //! The model is the standard-DH Puma 560 of Peter Corke's Robotics Toolbox
-//! (`models.DH.Puma560`), checked against it to 1e-9 in `controller/tests/kinematics_oracle.rs`.
+//! (`models.DH.Puma560`), checked against it to 1e-9 in `controller/kinematics/tests/kinematics_oracle.rs`.
 //! Frames: `robot` (the arm's base frame, the frame of the whole controller), `base` (DH frame
 //! 0), `flange` (DH frame 6), `tool` (the burr centre). Poses compose right to left:
 //! `robot_from_tool = robot_from_base · base_from_flange(q) · flange_from_tool`.
@@ -15,7 +15,7 @@
 //! nearest the present joints and inside the limits:
 //!
 //! ```
-//! use controller::kinematics::{IkOptions, Puma560};
+//! use kinematics::{IkOptions, Puma560};
 //! use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 //!
 //! let arm = Puma560::corke(); // or .with_tool(flange_from_tool) for the burr

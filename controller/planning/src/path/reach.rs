@@ -19,8 +19,8 @@ use safety::Joints;
 
 use super::toolpath::tool_rotation;
 use super::{PathError, PlanePasses};
-use crate::kinematics::{Config, Puma560, Singularity, SingularityThresholds};
 use crate::plan::Plan;
+use kinematics::{Config, Puma560, Singularity, SingularityThresholds};
 
 /// Options of the reachability check and the timing.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -206,7 +206,7 @@ fn pose_score(
 pub(super) fn outside_reason(arm: &Puma560, q: &Joints, opts: &ReachOptions) -> ReachReason {
     let l = arm.limits();
     for j in 0..6 {
-        if crate::kinematics::wrap_into(
+        if kinematics::wrap_into(
             q[j],
             q[j],
             l.lower_rad[j] + opts.limit_margin_rad,

@@ -6,13 +6,13 @@
 
 use std::path::PathBuf;
 
-use controller::kinematics::Puma560;
-use controller::path::{ReachOptions, plan_trajectory};
-use controller::plan::Plan;
+use kinematics::Puma560;
 use nalgebra::{Isometry3, Vector3};
+use planning::path::{ReachOptions, plan_trajectory};
+use planning::plan::Plan;
 
 fn repo(p: &str) -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).join(p)
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../..")).join(p)
 }
 
 fn check(name: &str) {

@@ -6,7 +6,7 @@
 
 use std::f64::consts::TAU;
 
-use controller::kinematics::{Config, IkOptions, Puma560};
+use kinematics::{Config, IkOptions, Puma560};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector3};
 use proptest::prelude::*;
 use serde::Deserialize;
@@ -224,8 +224,8 @@ proptest! {
     }
 }
 
-fn zero_zone() -> controller::kinematics::SingularityThresholds {
-    controller::kinematics::SingularityThresholds {
+fn zero_zone() -> kinematics::SingularityThresholds {
+    kinematics::SingularityThresholds {
         wrist: 1e-9,
         elbow: 1e-9,
         shoulder_m: 1e-9,

@@ -5,7 +5,7 @@
 use safety::Joints;
 
 use super::Trapezoid;
-use crate::kinematics::JointLimits;
+use kinematics::JointLimits;
 
 /// A synchronised point-to-point joint move.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -12,8 +12,8 @@
 //! # The loop's calls
 //!
 //! ```no_run
-//! # use controller::path::{Trajectory, Cursor};
-//! # use controller::kinematics::{IkOptions, Puma560};
+//! # use planning::path::{Trajectory, Cursor};
+//! # use kinematics::{IkOptions, Puma560};
 //! # fn run(traj: &Trajectory, arm: &Puma560, mut q: [f64; 6]) {
 //! let mut cursor = Cursor::default();
 //! let opts = IkOptions { config: Some(traj.config()), ..IkOptions::default() };
@@ -48,8 +48,8 @@ pub use trajectory::{Cursor, PlaneSummary, Sample, Samples, Segment, Trajectory}
 
 use nalgebra::{Isometry3, Point3, UnitQuaternion};
 
-use crate::kinematics::Puma560;
 use crate::plan::Plan;
+use kinematics::Puma560;
 
 /// What a segment of the path does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

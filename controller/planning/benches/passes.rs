@@ -1,19 +1,19 @@
 //! Planning speed on the bundled example plans and bones (data/plans, data/bones): the passes
 //! of all six planes of a TKA (five femoral, one tibial; target ≤ 50 ms), and the whole plan
 //! → checked, timed trajectory for both bones.
-//! `cargo bench -p controller --bench passes`
+//! `cargo bench -p planning --bench passes`
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::hint::black_box;
 use std::path::PathBuf;
 
-use controller::kinematics::Puma560;
-use controller::path::{ReachOptions, passes::plane_passes, plan_trajectory};
-use controller::plan::Plan;
 use criterion::{Criterion, criterion_group, criterion_main};
+use kinematics::Puma560;
+use planning::path::{ReachOptions, passes::plane_passes, plan_trajectory};
+use planning::plan::Plan;
 
 fn load(name: &str) -> (Plan, Vec<nalgebra::Point3<f64>>) {
-    let path = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../data/plans"))
+    let path = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/plans"))
         .join(format!("{name}.toml"));
     let plan = Plan::load(path).unwrap();
     let bone = registration::io::read_model(&plan.model).unwrap().points;

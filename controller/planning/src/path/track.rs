@@ -11,8 +11,8 @@ use safety::Joints;
 use super::reach::{ReachOptions, ReachReason, limit_distance, outside_reason, singular_reason};
 use super::trajectory::slerp;
 use super::{Move, PathError, PlaneSummary, Segment, SegmentKind, Trajectory, Trapezoid};
-use crate::kinematics::{Config, IkError, IkOptions, Puma560, SingularityThresholds};
 use crate::plan::Plan;
+use kinematics::{Config, IkError, IkOptions, Puma560, SingularityThresholds};
 
 /// What tracking a toolpath through IK found.
 struct Tracked {
