@@ -184,8 +184,8 @@ fn joint_limits_hold_along_the_sampled_trajectory() {
         );
         for j in 0..6 {
             let qd = (r.q_rad[j] - q[j]) / dt;
-            max_v[j] = max_v[j].max(qd.abs() / l.velocity_rad_s[j]);
-            max_a[j] = max_a[j].max(((qd - prev_qd[j]) / dt).abs() / l.acceleration_rad_s2[j]);
+            max_v[j] = max_v[j].max(qd.abs() / l.max_velocity_rad_s[j]);
+            max_a[j] = max_a[j].max(((qd - prev_qd[j]) / dt).abs() / l.max_acceleration_rad_s2[j]);
             prev_qd[j] = qd;
         }
         q = r.q_rad;

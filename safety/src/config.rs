@@ -19,7 +19,9 @@ pub const MAX_KEEP_OUT: usize = 8;
 /// The hand-guiding speed limit of ISO 10218-1 (reduced speed), m/s.
 pub const HAND_GUIDING_MAX_SPEED_M_S: f64 = 0.25;
 
-/// Joint limits of the arm.
+/// Joint limits of the arm: the one joint-limit type of the workspace. The kinematics
+/// (`kinematics::puma560_limits`, `margin_rad` zero) and the planner use the ranges, speeds and
+/// accelerations; the gate adds its `margin_rad`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct JointLimits {
     /// Hard lower limits, rad.
@@ -28,12 +30,23 @@ pub struct JointLimits {
     pub max_rad: Joints,
     /// Margin inside the hard limits that released setpoints keep, rad. Must cover the
     /// stopping distance from full speed, so that a stop begun at the margin ends inside the
-    /// hard limits.
+    /// hard limits. Zero in the arm's own limits; the gate sets its own.
     pub margin_rad: Joints,
     /// Joint speed limits, rad/s.
     pub max_velocity_rad_s: Joints,
     /// Joint acceleration limits, rad/s² (also the deceleration of the gate's stop ramps).
     pub max_acceleration_rad_s2: Joints,
+}
+
+impl JointLimits {
+    /// True when every joint lies inside `[min + margin, max − margin]` (`margin` given, not
+    /// [`JointLimits::margin_rad`]: the planner and the IK choose their own).
+    pub fn contains(&self, q_rad: &Joints, margin_rad: f64) -> bool {
+        q_rad
+            .iter()
+            .enumerate()
+            .all(|(j, &q)| q >= self.min_rad[j] + margin_rad && q <= self.max_rad[j] - margin_rad)
+    }
 }
 
 /// Speed limits of the burr centre and of the wrist (the sensor origin), per context, m/s.

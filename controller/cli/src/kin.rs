@@ -10,6 +10,7 @@
 //! The default arm is the toolbox's Puma 560 with identity base and tool. A malformed line
 //! gets an `{"error":…}` line too, and the exit status is 1 at the end.
 
+use controller::kinematics::WrapIntoLimits;
 use std::io::{BufRead, Write};
 use std::process::ExitCode;
 

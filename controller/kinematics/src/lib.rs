@@ -39,7 +39,7 @@ mod nearest;
 
 pub use fk::Singularity;
 pub use ik::{Config, IkSolutions};
-pub use limits::{JointLimits, wrap_into, wrap_pi};
+pub use limits::{JointLimits, WrapIntoLimits, puma560_limits, wrap_into, wrap_pi};
 pub use nearest::{IkError, IkMethod, IkOptions, IkResult, SingularityThresholds};
 
 use core::f64::consts::FRAC_PI_2;
@@ -98,7 +98,7 @@ impl Puma560 {
             links,
             cos_alpha: links.map(|k| k.alpha_rad.cos()),
             sin_alpha: links.map(|k| k.alpha_rad.sin()),
-            limits: JointLimits::puma560(),
+            limits: crate::puma560_limits(),
             robot_from_base: Isometry3::identity(),
             flange_from_tool: Isometry3::identity(),
             base_from_robot: Isometry3::identity(),

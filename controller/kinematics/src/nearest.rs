@@ -5,7 +5,7 @@
 use nalgebra::{Isometry3, Matrix3, Matrix6, Rotation3, Vector3, Vector6};
 use safety::Joints;
 
-use super::{Config, Puma560, Singularity};
+use super::{Config, Puma560, Singularity, WrapIntoLimits};
 
 /// Why no joint setpoint could be found. `Copy` and string-free: it travels on the loop path.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]

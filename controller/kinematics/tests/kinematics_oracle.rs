@@ -6,7 +6,7 @@
 
 use std::f64::consts::TAU;
 
-use kinematics::{Config, IkOptions, Puma560};
+use kinematics::{Config, IkOptions, Puma560, WrapIntoLimits};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector3};
 use proptest::prelude::*;
 use serde::Deserialize;
@@ -68,11 +68,11 @@ fn model_matches_the_toolbox() {
         assert!(k.a_m == l.a && k.d_m == l.d, "link {i}");
         assert!((k.alpha_rad - l.alpha).abs() < 1e-12 && (k.offset_rad - l.offset).abs() < 1e-12);
         assert!(
-            (arm.limits().lower_rad[i] - l.qlim[0]).abs() < 1e-12,
+            (arm.limits().min_rad[i] - l.qlim[0]).abs() < 1e-12,
             "qlim {i}"
         );
         assert!(
-            (arm.limits().upper_rad[i] - l.qlim[1]).abs() < 1e-12,
+            (arm.limits().max_rad[i] - l.qlim[1]).abs() < 1e-12,
             "qlim {i}"
         );
     }
@@ -162,7 +162,7 @@ fn all_eight_ik_solutions_match_every_case() {
 fn q_inside() -> impl Strategy<Value = [f64; 6]> {
     let l = Puma560::corke().limits().to_owned();
     let m = 5f64.to_radians();
-    let r = |j: usize| (l.lower_rad[j] + m)..(l.upper_rad[j] - m);
+    let r = |j: usize| (l.min_rad[j] + m)..(l.max_rad[j] - m);
     (r(0), r(1), r(2), r(3), r(4), r(5))
         .prop_map(|(a, b, c, d, e, f)| [a, b, c, d, e, f])
         .prop_filter("away from singularities", |q| {

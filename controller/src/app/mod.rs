@@ -98,7 +98,8 @@ pub const GATE_JOINT_MARGIN_RAD: [f64; 6] = [4.5 * core::f64::consts::PI / 180.0
 /// the envelope both the gate and the planner work in.
 pub fn gated_limits(arm: &Puma560) -> JointLimits {
     let mut l = *arm.limits();
-    l.velocity_rad_s = core::array::from_fn(|j| GATE_JOINT_SPEED_RAD_S[j].min(l.velocity_rad_s[j]));
+    l.max_velocity_rad_s =
+        core::array::from_fn(|j| GATE_JOINT_SPEED_RAD_S[j].min(l.max_velocity_rad_s[j]));
     l
 }
 
@@ -111,12 +112,14 @@ impl ControllerConfig {
             )));
         }
         let limits = gated_limits(arm);
-        let mut gate = GateConfig::default();
-        gate.joints.min_rad = limits.lower_rad;
-        gate.joints.max_rad = limits.upper_rad;
-        gate.joints.max_velocity_rad_s = limits.velocity_rad_s;
-        gate.joints.max_acceleration_rad_s2 = limits.acceleration_rad_s2;
-        gate.joints.margin_rad = GATE_JOINT_MARGIN_RAD;
+        let mut gate = GateConfig {
+            // One joint-limit type: the arm's, with the gate's margin.
+            joints: JointLimits {
+                margin_rad: GATE_JOINT_MARGIN_RAD,
+                ..limits
+            },
+            ..GateConfig::default()
+        };
         gate.burr_radius_m = tool.radius_m;
         let period = 1.0 / rate_hz;
         gate.timing.min_dt_s = 0.4 * period;
@@ -190,8 +193,8 @@ mod tests {
                 j + 1
             );
             let l = gated_limits(&arm);
-            assert!(l.velocity_rad_s[j] <= GATE_JOINT_SPEED_RAD_S[j]);
-            assert!(l.velocity_rad_s[j] <= arm.limits().velocity_rad_s[j]);
+            assert!(l.max_velocity_rad_s[j] <= GATE_JOINT_SPEED_RAD_S[j]);
+            assert!(l.max_velocity_rad_s[j] <= arm.limits().max_velocity_rad_s[j]);
         }
     }
 }

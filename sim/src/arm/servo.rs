@@ -56,7 +56,7 @@ impl ServoParams {
     /// order of the Unimate's.
     pub fn puma560() -> Self {
         let deg = core::f64::consts::PI / 180.0;
-        let limits = controller::kinematics::JointLimits::puma560();
+        let limits = controller::kinematics::puma560_limits();
         let mut res = [0.0; JOINTS];
         for (r, g) in res.iter_mut().zip(PUMA560_GEAR_RATIO) {
             *r = 2.0 * core::f64::consts::PI / (PUMA560_COUNTS_PER_MOTOR_TURN * g);
@@ -69,8 +69,8 @@ impl ServoParams {
             brake_deceleration_rad_s2: [20.0, 20.0, 30.0, 60.0, 60.0, 80.0],
             // The mechanical stops sit 2° beyond the joint limits of the arm model (Corke's
             // `qlim`, `controller::kinematics::JointLimits::puma560`).
-            hard_stop_min_rad: core::array::from_fn(|j| limits.lower_rad[j] - 2.0 * deg),
-            hard_stop_max_rad: core::array::from_fn(|j| limits.upper_rad[j] + 2.0 * deg),
+            hard_stop_min_rad: core::array::from_fn(|j| limits.min_rad[j] - 2.0 * deg),
+            hard_stop_max_rad: core::array::from_fn(|j| limits.max_rad[j] + 2.0 * deg),
             encoder_resolution_rad: res,
             encoder_noise_counts: 0.0,
             velocity_filter_s: 0.002,

@@ -24,8 +24,8 @@ impl JointMove {
         for j in 0..6 {
             let d = (to[j] - from[j]).abs();
             if d > 1e-12 {
-                v = v.min(f * limits.velocity_rad_s[j] / d);
-                a = a.min(f * limits.acceleration_rad_s2[j] / d);
+                v = v.min(f * limits.max_velocity_rad_s[j] / d);
+                a = a.min(f * limits.max_acceleration_rad_s2[j] / d);
             }
         }
         let profile = v.is_finite().then(|| Trapezoid::new(v, a));
@@ -60,7 +60,7 @@ mod tests {
 
     #[test]
     fn limits_hold_and_it_arrives() {
-        let l = JointLimits::puma560();
+        let l = kinematics::puma560_limits();
         let a = [0.0, 0.5, -2.0, 0.0, 0.5, 0.0];
         let b = [1.0, 1.0, -2.5, 1.5, -0.5, 3.0];
         let m = JointMove::new(&a, &b, &l, 0.8);
@@ -76,8 +76,10 @@ mod tests {
             t += dt;
             let (_, qd) = m.sample(t);
             for j in 0..6 {
-                assert!(qd[j].abs() <= 0.8 * l.velocity_rad_s[j] + 1e-9);
-                assert!(((qd[j] - prev[j]) / dt).abs() <= 0.8 * l.acceleration_rad_s2[j] + 1e-6);
+                assert!(qd[j].abs() <= 0.8 * l.max_velocity_rad_s[j] + 1e-9);
+                assert!(
+                    ((qd[j] - prev[j]) / dt).abs() <= 0.8 * l.max_acceleration_rad_s2[j] + 1e-6
+                );
             }
             prev = qd;
         }

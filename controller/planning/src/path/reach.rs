@@ -13,6 +13,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use core::f64::consts::PI;
+use kinematics::WrapIntoLimits;
 
 use nalgebra::{Isometry3, Point3, UnitQuaternion};
 use safety::Joints;
@@ -178,7 +179,7 @@ pub(super) fn singular_reason(s: &Singularity, t: &SingularityThresholds) -> Opt
 pub(super) fn limit_distance(arm: &Puma560, q: &Joints) -> f64 {
     let l = arm.limits();
     (0..6)
-        .map(|j| (q[j] - l.lower_rad[j]).min(l.upper_rad[j] - q[j]))
+        .map(|j| (q[j] - l.min_rad[j]).min(l.max_rad[j] - q[j]))
         .fold(f64::INFINITY, f64::min)
 }
 
@@ -191,7 +192,7 @@ fn pose_score(
 ) -> Result<f64, ReachReason> {
     let q = arm.ik(t, c).ok_or(ReachReason::Unreachable)?;
     let l = arm.limits();
-    let mid: Joints = core::array::from_fn(|j| 0.5 * (l.lower_rad[j] + l.upper_rad[j]));
+    let mid: Joints = core::array::from_fn(|j| 0.5 * (l.min_rad[j] + l.max_rad[j]));
     let Some(w) = l.wrap_near(&q, &mid, opts.limit_margin_rad) else {
         return Err(outside_reason(arm, &q, opts));
     };
@@ -209,8 +210,8 @@ pub(super) fn outside_reason(arm: &Puma560, q: &Joints, opts: &ReachOptions) -> 
         if kinematics::wrap_into(
             q[j],
             q[j],
-            l.lower_rad[j] + opts.limit_margin_rad,
-            l.upper_rad[j] - opts.limit_margin_rad,
+            l.min_rad[j] + opts.limit_margin_rad,
+            l.max_rad[j] - opts.limit_margin_rad,
         )
         .is_none()
         {

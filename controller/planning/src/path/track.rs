@@ -5,6 +5,7 @@
 // Joint-indexed arithmetic over several arrays at once reads best with an index.
 #![allow(clippy::needless_range_loop)]
 
+use kinematics::WrapIntoLimits;
 use nalgebra::{Isometry3, Point3, UnitQuaternion};
 use safety::Joints;
 
@@ -129,7 +130,7 @@ impl Tracker<'_> {
                         .ik(&target, config)
                         .ok_or_else(|| self.fail(mv, p_ct, ReachReason::Unreachable))?;
                     let mid: Joints = self.start.unwrap_or_else(|| {
-                        core::array::from_fn(|j| 0.5 * (l.lower_rad[j] + l.upper_rad[j]))
+                        core::array::from_fn(|j| 0.5 * (l.min_rad[j] + l.max_rad[j]))
                     });
                     let q = l
                         .wrap_near(&q, &mid, opts.limit_margin_rad)
@@ -331,8 +332,8 @@ pub fn check_and_time(
     let mut moves = moves.to_vec();
     let l = *arm.limits();
     let mut free = l;
-    free.lower_rad[5] = -1e3;
-    free.upper_rad[5] = 1e3;
+    free.min_rad[5] = -1e3;
+    free.max_rad[5] = 1e3;
     let dry = track(
         plan,
         &mut moves,
@@ -343,8 +344,8 @@ pub fn check_and_time(
         None,
     )?;
     let (lo6, hi6) = (
-        l.lower_rad[5] + opts.limit_margin_rad,
-        l.upper_rad[5] - opts.limit_margin_rad,
+        l.min_rad[5] + opts.limit_margin_rad,
+        l.max_rad[5] - opts.limit_margin_rad,
     );
     let mut start = dry.start;
     // Shift by whole turns so the excursion [lo, hi] sits as centrally as the range allows.
@@ -401,12 +402,12 @@ pub fn check_and_time(
         let f = opts.limit_fraction;
         for j in 0..6 {
             if dq_max[j] > 0.0 {
-                v = v.min(f * l.velocity_rad_s[j] / dq_max[j]);
-                a = a.min(0.5 * f * l.acceleration_rad_s2[j] / dq_max[j]);
+                v = v.min(f * l.max_velocity_rad_s[j] / dq_max[j]);
+                a = a.min(0.5 * f * l.max_acceleration_rad_s2[j] / dq_max[j]);
             }
             // q̈ = q'' u̇² + q' ü: the curvature term keeps within the other half.
             if ddq_max[j] > 0.0 {
-                v = v.min((0.5 * f * l.acceleration_rad_s2[j] / ddq_max[j]).sqrt());
+                v = v.min((0.5 * f * l.max_acceleration_rad_s2[j] / ddq_max[j]).sqrt());
             }
         }
         let profile = Trapezoid::new(v, a);
