@@ -235,8 +235,9 @@ fn a_frozen_device_gives_no_sample_and_times_out() {
     let (peer, mut mon) = connect(MonitorPeerConfig::default(), |c| c.timeout_ms = 20);
     read_until(&mut mon, |s, _| s.samples.len() >= 10);
     peer.freeze(true);
-    let frozen_from = peer.status().last_seq.unwrap();
     let seen = read_until(&mut mon, |s, _| !s.errors.is_empty());
+    // The first frame formed after the call: the one in flight at the call is still fresh.
+    let frozen_from = peer.status().first_frozen_seq.unwrap();
     assert!(
         matches!(
             seen.errors[0],
@@ -250,7 +251,7 @@ fn a_frozen_device_gives_no_sample_and_times_out() {
         seen.errors
     );
     assert!(mon.stats().repeated > 0);
-    assert!(seen.samples.iter().all(|s| s.seq <= frozen_from));
+    assert!(seen.samples.iter().all(|s| s.seq < frozen_from));
     peer.freeze(false);
     read_until(&mut mon, |s, _| s.samples.len() >= 4);
 }

@@ -77,6 +77,9 @@ pub struct MonitorPeerStatus {
     pub unsent: Vec<u32>,
     /// Sequence number of the newest frame sent.
     pub last_seq: Option<u32>,
+    /// Sequence number of the first frame that repeated the last measurement since the newest
+    /// [`MonitorPeer::freeze`]`(true)` (a frame formed just before the call is still fresh).
+    pub first_frozen_seq: Option<u32>,
     /// The thread ended (the cable pulled, or the host end closed).
     pub ended: bool,
 }
@@ -385,6 +388,11 @@ impl Device {
         let mut st = lock(&shared.status);
         st.frames += 1;
         st.last_seq = Some(seq);
+        if !freeze {
+            st.first_frozen_seq = None;
+        } else if st.first_frozen_seq.is_none() {
+            st.first_frozen_seq = Some(seq);
+        }
         if damaged {
             st.damaged.push(seq);
         }
