@@ -8,7 +8,7 @@
 
 use std::hint::black_box;
 
-use controller::app::{BonePlan, Controller, ControllerConfig, Io, plan_bone};
+use controller::app::{BonePlan, Controller, ControllerConfig, ControllerParts, Io, plan_bone};
 use controller::emulated::rig;
 use controller::kinematics::Puma560;
 use controller::modes::{Mode, OperatorCommand};
@@ -75,15 +75,15 @@ impl Milling {
         let (recycle, _recycled) = bounded(2);
         tx.send(Box::new(planned)).expect("send");
         let (ttx, trx) = telemetry::channel(1 << 10);
-        let ctl = Controller::new(
-            cfg.clone(),
+        let ctl = Controller::new(ControllerParts {
+            config: cfg.clone(),
             arm,
-            &[plan.binding()],
-            inbox,
+            order: &[plan.binding()],
+            planned: inbox,
             recycle,
-            ttx,
-            None,
-        )
+            telemetry: ttx,
+            operator: None,
+        })
         .expect("controller");
         let (robot, ft) = rig(q0, arm, cfg.gate.tool);
         let mut regs = FixedRegistrations::new();

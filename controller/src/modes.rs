@@ -18,6 +18,7 @@
 //! [`Refusal`]s so the operator hears why. Allocation-free and `Copy` throughout.
 
 use registration::wire::Bone;
+use safety::Reason;
 use serde::Serialize;
 
 /// The controller's mode.
@@ -197,8 +198,8 @@ pub enum Event {
     Registration(Bone, RegistrationHazard),
     /// An operator command.
     Operator(OperatorCommand),
-    /// The safety gate latched a stop (reason code from `safety`).
-    GateStop(&'static str),
+    /// The safety gate latched a stop, for this reason.
+    GateStop(Reason),
     /// The gate accepted a reset: the cause is gone.
     GateReset,
     /// A hardware fault.
@@ -207,8 +208,8 @@ pub enum Event {
     FaultCleared,
     /// The job's last pass finished.
     JobFinished,
-    /// The loop itself must pause the job (no IK solution, a re-plan failed…): the code says why.
-    Pause(&'static str),
+    /// The loop itself must pause the job (no IK solution): the [`LoopPause`] says why.
+    Pause(LoopPause),
     /// The run is ending.
     Shutdown(ShutdownCause),
 }
@@ -227,8 +228,8 @@ pub enum Cause {
     Registration(BoneName, RegistrationHazard),
     /// An operator command.
     Operator(OperatorCommand),
-    /// A gate stop with its reason code.
-    GateStop(&'static str),
+    /// A gate stop with its reason (serialised as the reason's code).
+    GateStop(#[serde(serialize_with = "reason_code")] Reason),
     /// The reset was accepted.
     ResetAccepted,
     /// A hardware fault.
@@ -236,9 +237,111 @@ pub enum Cause {
     /// The job finished.
     JobFinished,
     /// The loop paused the job for this reason.
-    Loop(&'static str),
+    Loop(LoopPause),
     /// The run is ending.
     Shutdown(ShutdownCause),
+}
+
+/// Serialises a gate [`Reason`] as its stable code (`"force_limit"`), as every log writes it.
+fn reason_code<S: serde::Serializer>(r: &Reason, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(r.code())
+}
+
+/// Why the loop itself paused the job.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LoopPause {
+    /// The inverse kinematics found no solution for the path's next pose.
+    IkNoSolution,
+}
+
+impl LoopPause {
+    /// Stable snake-case code for logs and STATS.json (`ik_no_solution`).
+    pub fn code(self) -> &'static str {
+        match self {
+            LoopPause::IkNoSolution => "ik_no_solution",
+        }
+    }
+}
+
+/// Why the job paused, as STATS.json `pauses` counts it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PauseCause {
+    /// The operator's `pause` (or jog left back into Paused).
+    Operator,
+    /// A registration hazard: the publisher lost, a new registration, a rejected message.
+    Registration(RegistrationHazard),
+    /// A protective stop's or a fault's reset, back into the paused job.
+    ResetAfterStop,
+    /// The loop paused the job.
+    Loop(LoopPause),
+    /// A cause that does not pause a job (never seen on a transition into Paused).
+    Other,
+}
+
+impl PauseCause {
+    /// What paused the job, from the cause of a transition into `Paused`.
+    pub fn of(cause: &Cause) -> PauseCause {
+        match *cause {
+            Cause::Operator(_) => PauseCause::Operator,
+            Cause::Registration(_, h) => PauseCause::Registration(h),
+            Cause::ResetAccepted => PauseCause::ResetAfterStop,
+            Cause::Loop(why) => PauseCause::Loop(why),
+            Cause::StartupComplete
+            | Cause::RegistrationsValid
+            | Cause::RegistrationMissing
+            | Cause::GateStop(_)
+            | Cause::Fault(_)
+            | Cause::JobFinished
+            | Cause::Shutdown(_) => PauseCause::Other,
+        }
+    }
+
+    /// Stable code for STATS.json and reports (`operator`, `registration_publisher_lost`,
+    /// `registration_new`, `registration_rejected`, `reset_after_stop`, a loop code, `other`).
+    pub fn code(self) -> &'static str {
+        match self {
+            PauseCause::Operator => "operator",
+            PauseCause::Registration(RegistrationHazard::PublisherLost) => {
+                "registration_publisher_lost"
+            }
+            PauseCause::Registration(RegistrationHazard::NewRegistration) => "registration_new",
+            PauseCause::Registration(RegistrationHazard::Rejected) => "registration_rejected",
+            PauseCause::ResetAfterStop => "reset_after_stop",
+            PauseCause::Loop(why) => why.code(),
+            PauseCause::Other => "other",
+        }
+    }
+}
+
+/// Why motion stopped first in a run: a gate stop or a hardware fault.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopReason {
+    /// The safety gate stopped the motion.
+    Gate(Reason),
+    /// A hardware link faulted.
+    Fault(HardwareFault),
+}
+
+impl StopReason {
+    /// Stable code for STATS.json, the log and the reports: the gate reason's code
+    /// (`force_limit`, …), or `robot_link_fault` / `force_sensor_fault`.
+    pub fn code(self) -> &'static str {
+        match self {
+            StopReason::Gate(r) => r.code(),
+            StopReason::Fault(f) => f.stop_code(),
+        }
+    }
+}
+
+impl HardwareFault {
+    /// The stop code of this fault (`robot_link_fault`, `force_sensor_fault`).
+    pub fn stop_code(self) -> &'static str {
+        match self {
+            HardwareFault::Robot => "robot_link_fault",
+            HardwareFault::ForceSensor => "force_sensor_fault",
+        }
+    }
 }
 
 /// A bone name that serialises as its lower-case name.
@@ -370,7 +473,16 @@ impl ModeMachine {
             return match event {
                 Event::Operator(OperatorCommand::EStop | OperatorCommand::Quit) => Outcome::Noted,
                 Event::Operator(cmd) => self.refuse(cmd, "the run is shutting down"),
-                _ => Outcome::None,
+                Event::StartupComplete
+                | Event::RegistrationsReady(_)
+                | Event::Registration(..)
+                | Event::GateStop(_)
+                | Event::GateReset
+                | Event::Fault(_)
+                | Event::FaultCleared
+                | Event::JobFinished
+                | Event::Pause(_)
+                | Event::Shutdown(_) => Outcome::None,
             };
         }
         match event {
@@ -388,7 +500,19 @@ impl ModeMachine {
                     self.go(Mode::Ready, Cause::RegistrationsValid)
                 }
                 (Mode::Ready, false) => self.go(Mode::Idle, Cause::RegistrationMissing),
-                _ => Outcome::None,
+                (
+                    Mode::Boot
+                    | Mode::Idle
+                    | Mode::Ready
+                    | Mode::Executing
+                    | Mode::Paused
+                    | Mode::Done
+                    | Mode::Jog
+                    | Mode::ProtectiveStop
+                    | Mode::Fault
+                    | Mode::ShuttingDown,
+                    _,
+                ) => Outcome::None,
             },
             Event::Registration(bone, hazard) => {
                 if hazard == RegistrationHazard::NewRegistration {
@@ -399,13 +523,27 @@ impl ModeMachine {
                         self.go(Mode::Paused, Cause::Registration(BoneName(bone), hazard))
                     }
                     Mode::Ready => self.go(Mode::Idle, Cause::Registration(BoneName(bone), hazard)),
-                    _ => Outcome::None,
+                    Mode::Boot
+                    | Mode::Idle
+                    | Mode::Paused
+                    | Mode::Done
+                    | Mode::Jog
+                    | Mode::ProtectiveStop
+                    | Mode::Fault
+                    | Mode::ShuttingDown => Outcome::None,
                 }
             }
             Event::Operator(cmd) => self.operator(cmd),
             Event::GateStop(reason) => match self.mode {
                 Mode::ProtectiveStop | Mode::Fault => Outcome::None,
-                _ => self.go(Mode::ProtectiveStop, Cause::GateStop(reason)),
+                Mode::Boot
+                | Mode::Idle
+                | Mode::Ready
+                | Mode::Executing
+                | Mode::Paused
+                | Mode::Done
+                | Mode::Jog
+                | Mode::ShuttingDown => self.go(Mode::ProtectiveStop, Cause::GateStop(reason)),
             },
             Event::GateReset => {
                 if self.mode == Mode::ProtectiveStop {
@@ -442,29 +580,57 @@ impl ModeMachine {
     fn operator(&mut self, cmd: OperatorCommand) -> Outcome {
         let cause = Cause::Operator(cmd);
         match cmd {
-            OperatorCommand::Start => match self.mode {
-                Mode::Ready if self.awaiting_acceptance.is_none() => {
+            OperatorCommand::Start => match (self.mode, self.awaiting_acceptance) {
+                (Mode::Ready, None) => {
                     self.job_active = true;
                     self.go(Mode::Executing, cause)
                 }
-                _ if self.awaiting_acceptance.is_some() => {
-                    self.refuse(cmd, "a new registration must be accepted first")
-                }
-                _ => self.refuse(
+                (_, Some(_)) => self.refuse(cmd, "a new registration must be accepted first"),
+                (
+                    Mode::Boot
+                    | Mode::Idle
+                    | Mode::Executing
+                    | Mode::Paused
+                    | Mode::Done
+                    | Mode::Jog
+                    | Mode::ProtectiveStop
+                    | Mode::Fault
+                    | Mode::ShuttingDown,
+                    None,
+                ) => self.refuse(
                     cmd,
                     "start needs Ready: a valid registration and passes for every bone",
                 ),
             },
             OperatorCommand::Pause => match self.mode {
                 Mode::Executing => self.go(Mode::Paused, cause),
-                _ => self.refuse(cmd, "nothing is executing"),
+                Mode::Boot
+                | Mode::Idle
+                | Mode::Ready
+                | Mode::Paused
+                | Mode::Done
+                | Mode::Jog
+                | Mode::ProtectiveStop
+                | Mode::Fault
+                | Mode::ShuttingDown => self.refuse(cmd, "nothing is executing"),
             },
             OperatorCommand::Resume => match (self.mode, self.awaiting_acceptance) {
                 (Mode::Paused, None) => self.go(Mode::Executing, cause),
                 (Mode::Paused, Some(_)) => {
                     self.refuse(cmd, "a new registration must be accepted first")
                 }
-                _ => self.refuse(cmd, "resume needs Paused"),
+                (
+                    Mode::Boot
+                    | Mode::Idle
+                    | Mode::Ready
+                    | Mode::Executing
+                    | Mode::Done
+                    | Mode::Jog
+                    | Mode::ProtectiveStop
+                    | Mode::Fault
+                    | Mode::ShuttingDown,
+                    _,
+                ) => self.refuse(cmd, "resume needs Paused"),
             },
             OperatorCommand::AcceptRegistration => match self.awaiting_acceptance {
                 Some(_) => {
@@ -485,7 +651,9 @@ impl ModeMachine {
                     self.job_active = false;
                     Outcome::Noted
                 }
-                _ => self.refuse(cmd, "no job to abort"),
+                Mode::Boot | Mode::Idle | Mode::Jog | Mode::ShuttingDown => {
+                    self.refuse(cmd, "no job to abort")
+                }
             },
             OperatorCommand::JogOn(m) => match self.mode {
                 Mode::Idle | Mode::Ready | Mode::Paused | Mode::Done => {
@@ -497,7 +665,13 @@ impl ModeMachine {
                     self.jog_mode = m;
                     Outcome::Noted
                 }
-                _ => self.refuse(cmd, "jog is allowed from Idle, Ready, Paused or Done"),
+                Mode::Boot
+                | Mode::Executing
+                | Mode::ProtectiveStop
+                | Mode::Fault
+                | Mode::ShuttingDown => {
+                    self.refuse(cmd, "jog is allowed from Idle, Ready, Paused or Done")
+                }
             },
             OperatorCommand::JogOff => match self.mode {
                 Mode::Jog => {
@@ -509,7 +683,15 @@ impl ModeMachine {
                     // Ready is re-earned from the registrations on the next cycle.
                     self.go(back, cause)
                 }
-                _ => self.refuse(cmd, "not jogging"),
+                Mode::Boot
+                | Mode::Idle
+                | Mode::Ready
+                | Mode::Executing
+                | Mode::Paused
+                | Mode::Done
+                | Mode::ProtectiveStop
+                | Mode::Fault
+                | Mode::ShuttingDown => self.refuse(cmd, "not jogging"),
             },
             OperatorCommand::Reset => match self.mode {
                 Mode::Fault if !self.fault_present => {
@@ -523,14 +705,29 @@ impl ModeMachine {
                 Mode::Fault => self.refuse(cmd, "the fault is still present"),
                 // The gate decides whether a protective stop may be reset (Event::GateReset).
                 Mode::ProtectiveStop => Outcome::Noted,
-                _ => self.refuse(cmd, "nothing to reset"),
+                Mode::Boot
+                | Mode::Idle
+                | Mode::Ready
+                | Mode::Executing
+                | Mode::Paused
+                | Mode::Done
+                | Mode::Jog
+                | Mode::ShuttingDown => self.refuse(cmd, "nothing to reset"),
             },
             // The gate latches the category 0 stop and reports it as a GateStop event; enable
             // and the e-stop button are inputs of the gate, not modes.
             OperatorCommand::PowerOn => match self.mode {
                 Mode::Boot => self.refuse(cmd, "the start-up checks are not done"),
                 // Whether the drives may be powered is the gate's decision.
-                _ => Outcome::Noted,
+                Mode::Idle
+                | Mode::Ready
+                | Mode::Executing
+                | Mode::Paused
+                | Mode::Done
+                | Mode::Jog
+                | Mode::ProtectiveStop
+                | Mode::Fault
+                | Mode::ShuttingDown => Outcome::Noted,
             },
             OperatorCommand::EStop
             | OperatorCommand::EnableHeld
@@ -658,7 +855,7 @@ mod tests {
         let mut m = ready();
         m.handle(Event::Operator(Op::Start));
         assert_eq!(
-            to(m.handle(Event::GateStop("force_limit"))),
+            to(m.handle(Event::GateStop(Reason::CuttingOverload))),
             Mode::ProtectiveStop
         );
         // The operator's reset is only noted: the gate decides.
@@ -713,7 +910,7 @@ mod tests {
         assert_eq!(to(t), Mode::ShuttingDown);
         assert!(!m.job_active());
         for e in [
-            Event::GateStop("shutdown"),
+            Event::GateStop(Reason::Shutdown),
             Event::Fault(HardwareFault::Robot),
             Event::RegistrationsReady(true),
             Event::JobFinished,

@@ -62,6 +62,82 @@ pub struct CycleRecord {
     pub compute_us: f64,
 }
 
+macro_rules! notes {
+    ($( $(#[$doc:meta])* $name:ident = $code:literal, )*) => {
+        /// What a `note` record says happened: one variant per line kind of the log, its
+        /// [`code`](Note::code) the `what` field every log, JSON and report writes.
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        pub enum Note {
+            $( $(#[$doc])* $name, )*
+        }
+
+        impl Note {
+            /// Every note kind.
+            pub const ALL: &'static [Note] = &[ $( Note::$name, )* ];
+
+            /// Stable snake-case code (the log's `what`).
+            pub fn code(self) -> &'static str {
+                match self { $( Note::$name => $code, )* }
+            }
+        }
+    };
+}
+
+notes! {
+    /// A registration message was taken (detail: the bone; value: its identity).
+    RegistrationReceived = "registration_received",
+    /// Another publisher process sends a bone's registrations (value: its pid).
+    RegistrationPublisherChanged = "registration_publisher_changed",
+    /// A registration message was refused (detail: why; value: the bone's index).
+    RegistrationRejected = "registration_rejected",
+    /// The supervisor's verdict on the publisher is stale.
+    RegistrationSupervisorStale = "registration_supervisor_stale",
+    /// The registration publisher is gone or silent.
+    RegistrationPublisherLost = "registration_publisher_lost",
+    /// The registration publisher is alive again.
+    RegistrationPublisherBack = "registration_publisher_back",
+    /// The operator accepted a new registration (value: its identity).
+    RegistrationAccepted = "registration_accepted",
+    /// A trajectory was planned for a registration (value: its identity).
+    TrajectoryPlanned = "trajectory_planned",
+    /// A registration took the bone monitor's reading as its reference.
+    BoneMonitorReference = "bone_monitor_reference",
+    /// The bone monitor's link reported an error (detail: its code; value: errors so far).
+    BoneMonitorError = "bone_monitor_error",
+    /// The robot link reported an error (detail: its code; value: errors so far).
+    RobotLinkError = "robot_link_error",
+    /// The force sensor link reported an error (detail: its code; value: errors so far).
+    ForceSensorError = "force_sensor_error",
+    /// Start-up done, the drives stay off until the operator powers them.
+    DrivesOff = "drives_off",
+    /// The operator powered the drives (detail: the command).
+    DrivesPowered = "drives_powered",
+    /// The unattended operator gave a command (detail: the command).
+    UnattendedOperator = "unattended_operator",
+    /// The jog slowed itself before a wall (detail: the wall; value: clearance, mm).
+    JogWallLimited = "jog_wall_limited",
+    /// The hardware e-stop was pressed or released.
+    HardwareEstop = "hardware_estop",
+    /// The hardware enabling device was held or released.
+    EnablingDevice = "enabling_device",
+    /// The software e-stop latch was released by cycling the hardware button.
+    SoftwareEstopCleared = "software_estop_cleared",
+    /// The backend stopped reporting its safety inputs (counted as the e-stop pressed).
+    HardwareInputsLost = "hardware_inputs_lost",
+    /// A shutdown was requested (detail: its cause; value: the fastest joint speed, rad/s).
+    ShutdownRequested = "shutdown_requested",
+    /// The shutdown ended with the drives reporting themselves off (value: ms to power-off).
+    ShutdownComplete = "shutdown_complete",
+    /// The shutdown ended without the drives' word (the confirmation timed out).
+    ShutdownUnconfirmed = "shutdown_unconfirmed",
+}
+
+impl Serialize for Note {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.code())
+    }
+}
+
 /// Everything the loop reports.
 // Boxing the large variant would allocate on the real-time path; the channel holds fixed slots.
 #[allow(clippy::large_enum_variant)]
@@ -90,8 +166,8 @@ pub enum Telemetry {
     Note {
         /// Loop time, s.
         t_s: f64,
-        /// Stable code of what happened.
-        what: &'static str,
+        /// What happened (serialised as its code).
+        what: Note,
         /// Context: the bone, the reason code, …
         detail: &'static str,
         /// A number that goes with it (sequence, cycles, …).
@@ -392,6 +468,28 @@ mod tests {
     }
 
     #[test]
+    fn note_codes_are_distinct_snake_case_and_are_what_the_log_writes() {
+        let mut seen = std::collections::HashSet::new();
+        for n in Note::ALL {
+            let c = n.code();
+            assert!(seen.insert(c), "{c} twice");
+            assert!(
+                c.bytes().all(|b| b.is_ascii_lowercase() || b == b'_'),
+                "{c}"
+            );
+            let record = Telemetry::Note {
+                t_s: 0.0,
+                what: *n,
+                detail: "d",
+                value: 1.0,
+            };
+            let v = serde_json::to_value(record).unwrap();
+            assert_eq!(v["what"], c);
+            assert_eq!(v["kind"], "note");
+        }
+    }
+
+    #[test]
     fn a_full_channel_drops_instead_of_waiting() {
         let (mut tx, rx) = channel_with_reserve(2, 1);
         for k in 0..5 {
@@ -400,7 +498,7 @@ mod tests {
         for _ in 0..3 {
             tx.send(Telemetry::Note {
                 t_s: 0.0,
-                what: "x",
+                what: Note::DrivesOff,
                 detail: "",
                 value: 0.0,
             });

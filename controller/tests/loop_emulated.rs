@@ -359,7 +359,7 @@ fn a_lost_publisher_pauses_and_a_robot_link_failure_faults() {
         .try_iter()
         .filter_map(|t| match t {
             Telemetry::Note {
-                what: "robot_link_error",
+                what: controller::telemetry::Note::RobotLinkError,
                 detail,
                 value,
                 ..
@@ -380,7 +380,7 @@ fn notes(rig: &Rig) -> Vec<(&'static str, &'static str, f64)> {
                 detail,
                 value,
                 ..
-            } => Some((what, detail, value)),
+            } => Some((what.code(), detail, value)),
             _ => None,
         })
         .collect()

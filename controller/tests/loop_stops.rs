@@ -46,7 +46,7 @@ fn notes(rig: &Rig) -> Vec<(&'static str, &'static str)> {
     rig.telemetry
         .try_iter()
         .filter_map(|t| match t {
-            Telemetry::Note { what, detail, .. } => Some((what, detail)),
+            Telemetry::Note { what, detail, .. } => Some((what.code(), detail)),
             Telemetry::Refused { refusal, .. } => Some(("refused", refusal.why)),
             _ => None,
         })

@@ -183,7 +183,14 @@ impl Exec {
         match mode {
             Mode::Executing => has_phase,
             Mode::Paused => has_phase && self.ramp > 0.0,
-            _ => false,
+            Mode::Boot
+            | Mode::Idle
+            | Mode::Ready
+            | Mode::Done
+            | Mode::Jog
+            | Mode::ProtectiveStop
+            | Mode::Fault
+            | Mode::ShuttingDown => false,
         }
     }
 
@@ -584,7 +591,20 @@ impl Exec {
                     }
                 };
             }
-            _ => {}
+            // A phase with a request of another kind, or none: nothing to commit.
+            (
+                Phase::None
+                | Phase::Done
+                | Phase::Transfer { .. }
+                | Phase::Retreat { .. }
+                | Phase::Follow { .. }
+                | Phase::Rejoin { .. },
+                Pending::None
+                | Pending::Transfer { .. }
+                | Pending::Follow { .. }
+                | Pending::Rejoin { .. }
+                | Pending::Retreat { .. },
+            ) => {}
         }
         false
     }

@@ -17,6 +17,7 @@
 
 use crate::hw::HardwareInputs;
 use crate::modes::OperatorCommand;
+use crate::telemetry::Note;
 
 /// Where the e-stop and the enabling device come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -44,17 +45,17 @@ pub enum InputChange {
 
 impl InputChange {
     /// `(what, detail)` of the log note.
-    pub fn note(self) -> (&'static str, &'static str) {
+    pub fn note(self) -> (Note, &'static str) {
         match self {
-            InputChange::HardwareEStop(true) => ("hardware_estop", "pressed"),
-            InputChange::HardwareEStop(false) => ("hardware_estop", "released"),
-            InputChange::HardwareEnabling(true) => ("enabling_device", "held"),
-            InputChange::HardwareEnabling(false) => ("enabling_device", "released"),
+            InputChange::HardwareEStop(true) => (Note::HardwareEstop, "pressed"),
+            InputChange::HardwareEStop(false) => (Note::HardwareEstop, "released"),
+            InputChange::HardwareEnabling(true) => (Note::EnablingDevice, "held"),
+            InputChange::HardwareEnabling(false) => (Note::EnablingDevice, "released"),
             InputChange::SoftwareEStopCleared => (
-                "software_estop_cleared",
+                Note::SoftwareEstopCleared,
                 "hardware e-stop pressed and released",
             ),
-            InputChange::HardwareInputsLost => ("hardware_inputs_lost", "counted as e-stop"),
+            InputChange::HardwareInputsLost => (Note::HardwareInputsLost, "counted as e-stop"),
         }
     }
 }
@@ -142,7 +143,20 @@ impl SafetyInputs {
                 InputSource::Hardware,
                 OperatorCommand::EnableHeld | OperatorCommand::EnableReleased,
             ) => Err(REFUSE_ENABLE),
-            _ => Ok(()),
+            // Not an input: taken unchanged.
+            (
+                _,
+                OperatorCommand::Start
+                | OperatorCommand::Pause
+                | OperatorCommand::Resume
+                | OperatorCommand::Abort
+                | OperatorCommand::JogOn(_)
+                | OperatorCommand::JogOff
+                | OperatorCommand::Reset
+                | OperatorCommand::PowerOn
+                | OperatorCommand::AcceptRegistration
+                | OperatorCommand::Quit,
+            ) => Ok(()),
         }
     }
 

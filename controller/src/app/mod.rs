@@ -5,17 +5,23 @@
 //! code: they differ only in the clock, the backends and the registration source they hand in.
 
 mod bone_motion;
+mod commands;
 pub mod cycle;
 pub mod exec;
+mod handoff;
 pub mod inputs;
 pub mod ipc;
 pub mod job;
+mod jog_shape;
+mod log;
 pub mod recycle;
 pub mod runner;
+mod sensors;
 pub mod session;
+mod setpoint;
 pub mod shutdown;
 
-pub use cycle::{Controller, Io, StepReport};
+pub use cycle::{Controller, ControllerParts, Io, StepReport};
 pub use inputs::InputSource;
 pub use job::{
     BONE_VOLUME_MARGIN_M, BonePlan, PlanFailure, PlannedBone, bone_volume, plan_bone,

@@ -17,8 +17,8 @@ use serde::Serialize;
 use super::ipc::{IpcRegistrations, LinkBoard, spawn_background};
 use super::runner::{DelayableClock, EndReason, LoopHooks, LoopLimits, run_loop};
 use super::{
-    AppError, BonePlan, Controller, ControllerConfig, Io, LoopReport, ShutdownReport, SignalFlags,
-    SignalWatch, plan_bone,
+    AppError, BonePlan, Controller, ControllerConfig, ControllerParts, Io, LoopReport,
+    ShutdownReport, SignalFlags, SignalWatch, plan_bone,
 };
 use crate::hw::{ForceSensor, RobotBackend};
 use crate::kinematics::Puma560;
@@ -406,15 +406,7 @@ where
                 }
                 let rigging = make(&ctx)?;
                 let mut regs = regs;
-                let mut ctl = Controller::new(
-                    ctx.config.clone(),
-                    ctx.arm,
-                    &bindings,
-                    planned_rx,
-                    recycle_tx,
-                    telemetry_tx,
-                    Some(port),
-                )?;
+                let mut ctl = Controller::new(ControllerParts { config: ctx.config.clone(), arm: ctx.arm, order: &bindings, planned: planned_rx, recycle: recycle_tx, telemetry: telemetry_tx, operator: Some(port) })?;
                 let mut clock = clock;
                 let before = alloc::counts();
                 let Rigging {
@@ -490,7 +482,7 @@ where
         robot_errors,
         force_sensor_errors,
         realtime: rt,
-        pauses: ctl.pauses().to_vec(),
+        pauses: ctl.pauses().iter().map(|(c, n)| (c.code(), *n)).collect(),
         shutdown: ctl.shutdown_report(),
     };
     if let Ok(mut s) = summary_slot.lock() {

@@ -18,7 +18,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use serde::Serialize;
 
+use super::Controller;
 use crate::modes::{Mode, ShutdownCause};
+use crate::telemetry::Note;
 
 /// After the gate powered off, how long the run waits for the drives to report themselves off
 /// before it ends anyway (the link may be the reason for the shutdown), ns.
@@ -43,6 +45,32 @@ pub struct ShutdownReport {
     pub confirmed_off: bool,
     /// The run ended (off and confirmed, or the confirmation timed out).
     pub complete: bool,
+}
+
+impl Controller {
+    /// A shutdown's progress: at rest, drives off, and the drives' own word (a fresh joint
+    /// state without the powered bit); ends the run once complete.
+    pub(super) fn track_shutdown(&mut self, now_ns: u64, d: &safety::Decision) {
+        let Some(s) = self.shutdown.as_mut() else {
+            return;
+        };
+        let at_rest = d.stop_phase == Some(safety::StopPhase::AtRest);
+        let off = d.drive == safety::DriveState::PowerOff;
+        match s.track(now_ns, at_rest, off, self.sensors.drives_report_off()) {
+            Progress::Running => {}
+            Progress::Confirmed | Progress::Unconfirmed => {
+                let r = s.report;
+                let what = if r.confirmed_off {
+                    Note::ShutdownComplete
+                } else {
+                    Note::ShutdownUnconfirmed
+                };
+                let ms = r.drives_off_ms.unwrap_or(f64::NAN);
+                self.log.note(now_ns, what, r.cause, ms);
+                self.quit = true;
+            }
+        }
+    }
 }
 
 /// The controller's bookkeeping of a shutdown under way.

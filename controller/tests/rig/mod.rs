@@ -5,7 +5,8 @@
 use std::path::PathBuf;
 
 use controller::app::{
-    BonePlan, Controller, ControllerConfig, Io, LoopHooks, PlannedBone, StepReport, plan_bone,
+    BonePlan, Controller, ControllerConfig, ControllerParts, Io, LoopHooks, PlannedBone,
+    StepReport, plan_bone,
 };
 use controller::emulated::{EmulatedArm, EmulatedForceSensor, rig};
 use controller::kinematics::Puma560;
@@ -134,7 +135,16 @@ pub fn rig_built(
     }
     let (ttx, trx) = telemetry::channel(1 << 16);
     let bindings: Vec<_> = plans.iter().map(BonePlan::binding).collect();
-    let ctl = Controller::new(cfg.clone(), arm, &bindings, inbox, recycle, ttx, None).unwrap();
+    let ctl = Controller::new(ControllerParts {
+        config: cfg.clone(),
+        arm,
+        order: &bindings,
+        planned: inbox,
+        recycle,
+        telemetry: ttx,
+        operator: None,
+    })
+    .unwrap();
     let (arm_backend, ft) = rig(q0.unwrap(), arm, cfg.gate.tool);
     Rig {
         ctl,

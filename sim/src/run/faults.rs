@@ -45,7 +45,7 @@ mod verdict;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use controller::app::{Controller, PlannedBone, plan_bone};
+use controller::app::{Controller, ControllerParts, PlannedBone, plan_bone};
 use controller::kinematics::Puma560;
 use controller::registration_intake::FixedRegistrations;
 use controller::telemetry;
@@ -472,15 +472,15 @@ impl Campaign {
                 .map_err(|_| Error::Setup("planned channel closed".into()))?;
         }
         let (ttx, telemetry) = telemetry::channel(telemetry::CHANNEL_CAPACITY);
-        let ctl = Controller::new(
+        let ctl = Controller::new(ControllerParts {
             config,
-            self.theatre.arm,
-            &[self.theatre.bones[0].plan.binding()],
-            inbox,
+            arm: self.theatre.arm,
+            order: &[self.theatre.bones[0].plan.binding()],
+            planned: inbox,
             recycle,
-            ttx,
+            telemetry: ttx,
             operator,
-        )
+        })
         .map_err(|e| Error::Setup(e.to_string()))?;
         let mut registrations = FixedRegistrations::new();
         registrations.publish(

@@ -10,7 +10,8 @@ use std::time::Instant;
 
 use controller::app::runner::DelayableClock;
 use controller::app::{
-    Controller, Io, LoopHooks, LoopLimits, LoopReport, PlannedBone, StepReport, plan_bone, run_loop,
+    Controller, ControllerParts, Io, LoopHooks, LoopLimits, LoopReport, PlannedBone, StepReport,
+    plan_bone, run_loop,
 };
 use controller::kinematics::Puma560;
 use controller::modes::{Mode, OperatorCommand};
@@ -426,15 +427,15 @@ pub fn run_job_with_inbox<H: JobHooks, C: DelayableClock>(
     let q0 = q0.ok_or_else(|| Error::Setup("no registration given".into()))?;
     let (ttx, trx) = telemetry::channel(telemetry::CHANNEL_CAPACITY);
     let order: Vec<_> = theatre.bones.iter().map(|b| b.plan.binding()).collect();
-    let mut ctl = Controller::new(
-        theatre.config.clone(),
-        theatre.arm,
-        &order,
-        inbox,
+    let mut ctl = Controller::new(ControllerParts {
+        config: theatre.config.clone(),
+        arm: theatre.arm,
+        order: &order,
+        planned: inbox,
         recycle,
-        ttx,
-        None,
-    )
+        telemetry: ttx,
+        operator: None,
+    })
     .map_err(|e| Error::Setup(e.to_string()))?;
     let mut stage = theatre.instantiate(true_poses, q0, opts.seed);
     {
