@@ -3,7 +3,7 @@
 //! a query descends nearest box first and skips every box farther than the best point found
 //! so far. Started from the triangles around the nearest vertex (a tight bound near the
 //! surface), it visits a few dozen boxes and about ten triangles: several times cheaper than a
-//! radius search over the triangle centroids (`cargo bench -p registration --bench
+//! radius search over the triangle centroids (`cargo bench -p tka-lab --bench
 //! registration`). Queries do not allocate.
 
 use nalgebra::Point3;

@@ -10,13 +10,12 @@
 //!   [`prepared`]: the same computed before surgery (`tka-register prepare`) and read back fast.
 //! - [`landmarks`], [`icp`], [`protocol`]: the paper's stages; [`protocol::register`] runs them all.
 //! - [`diagnostics`]: constraint matrix, weakest directions, covariance, predicted TRE.
-//! - [`evaluate`]: the paper's error transformation; [`experiment`]: its Tables 2–4.
+//! - [`evaluate`]: the paper's error transformation (the paper's Tables 2–4 are run by the
+//!   laboratory, `tka-lab`, on its generated bones).
 //! - [`reregister`]: the quick re-registration after the bone moved ([`reregister::reregister`],
 //!   from the previous registration and 10–30 new points).
 //! - [`report`], [`itk`]: `INIT.json`/`RESULT.json` and the ITK transform file.
 //! - [`wire`], [`ipc`]: the message and its iceoryx2 publisher, subscriber and liveness monitor.
-//! - [`synthetic`]: generated femur and tibia and a simulated digitizer (tests, benches,
-//!   `tka-register experiment`).
 //!
 //! SI units inside; see `docs/registration.md` for the command line, conventions and figures.
 
@@ -28,7 +27,6 @@ pub mod diagnostics;
 pub mod envelope;
 pub mod error;
 pub mod evaluate;
-pub mod experiment;
 pub mod geometry;
 pub mod icp;
 pub mod io;
@@ -41,7 +39,6 @@ pub mod report;
 pub mod reregister;
 pub mod restarts;
 pub mod surface;
-pub mod synthetic;
 pub mod verdict;
 pub mod wire;
 

@@ -106,13 +106,17 @@ fn receiving_and_validating_do_not_allocate() {
 
 #[test]
 fn an_icp_iteration_does_not_allocate() {
-    let b = registration::synthetic::tibia();
+    // The bundled tibia mesh (STL: triangles): the library's own test needs no generator.
+    let model = registration::io::read_model(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/bones/tibia.stl"),
+    )
+    .unwrap();
     let lattice = Model {
         triangles: None,
         normals: None,
-        ..b.model.clone()
+        ..model.clone()
     };
-    let data: Vec<_> = b.model.points.iter().step_by(53).copied().collect();
+    let data: Vec<_> = model.points.iter().step_by(53).copied().collect();
     let t = Isometry3::new(Vector3::new(0.001, 0.0, 0.0), Vector3::new(0.0, 0.01, 0.0));
     for (surface, matching) in [
         (
@@ -120,7 +124,7 @@ fn an_icp_iteration_does_not_allocate() {
             registration::surface::Matching::Vertices,
         ),
         (
-            Surface::new(&b.model).unwrap(),
+            Surface::new(&model).unwrap(),
             registration::surface::Matching::Triangles,
         ),
     ] {

@@ -36,7 +36,7 @@ fn tka_register() -> PathBuf {
             .args([
                 "build",
                 "-p",
-                "registration",
+                "tka-register-cli",
                 "--bin",
                 "tka-register",
                 "--profile",

@@ -47,7 +47,7 @@ pub fn workspace_exe(name: &str) -> Result<PathBuf, String> {
         profile
     };
     let package = match name {
-        "tka-register" => "registration",
+        "tka-register" => "tka-register-cli",
         "tka-controller" => "controller",
         "tka-sim" => "sim",
         other => other,

@@ -144,7 +144,7 @@ fn finish_points(path: &Path, pts: &mut [Point3<f64>]) -> Result<(), Error> {
 }
 
 /// Largest side of the axis-aligned bounding box.
-pub(crate) fn extent(pts: &[Point3<f64>]) -> f64 {
+pub fn extent(pts: &[Point3<f64>]) -> f64 {
     let mut lo = Vector3::repeat(f64::INFINITY);
     let mut hi = Vector3::repeat(f64::NEG_INFINITY);
     for p in pts {

@@ -163,7 +163,7 @@ fn case(c: &Campaign, name: &str) -> Result<(std::path::PathBuf, std::path::Path
         .ok_or_else(|| Error::Setup("no tka-register executable given".into()))?;
     if !exe.exists() {
         return Err(Error::Setup(format!(
-            "{}: no such executable (build it: cargo build -p registration --bin tka-register)",
+            "{}: no such executable (build it: cargo build -p tka-register-cli --bin tka-register)",
             exe.display()
         )));
     }

@@ -16,8 +16,8 @@ use registration::io::Model;
 use registration::protocol::{Init, Options, Registration, register};
 use registration::restarts::Restarts;
 use registration::surface::Surface;
-use registration::synthetic::{self, DigitizerOptions, SyntheticBone, sigma_from_95};
 use registration::verdict::{Criteria, judge};
+use tka_lab::synthetic::{self, DigitizerOptions, SyntheticBone, sigma_from_95};
 
 fn robot_from_ct() -> Isometry3<f64> {
     Isometry3::new(Vector3::new(0.6, -0.1, 0.3), Vector3::new(0.1, 0.2, -0.3))

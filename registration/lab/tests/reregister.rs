@@ -18,9 +18,9 @@ use registration::io::{Model, read_model};
 use registration::protocol::{Init, Options, register};
 use registration::reregister::{MonitorHint, QuickOptions, judge, reregister};
 use registration::surface::{Matching, Surface};
-use registration::synthetic::{self, DigitizerOptions};
 use registration::verdict::Criteria;
 use std::path::Path;
+use tka_lab::synthetic::{self, DigitizerOptions};
 
 /// One bone of `data/bones`: its mesh (`.stl`) and surface, each triangle's region (from the
 /// nearest vertex of the `.ply`, which carries them), and the targets: the centroids of its
@@ -33,7 +33,7 @@ struct Bone {
 }
 
 fn bone(name: &str) -> Bone {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/bones");
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/bones");
     let ply = read_model(&dir.join(format!("{name}.ply"))).unwrap();
     let mesh = read_model(&dir.join(format!("{name}.stl"))).unwrap();
     let surface = Surface::new(&mesh).unwrap();

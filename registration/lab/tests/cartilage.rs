@@ -13,8 +13,8 @@ use registration::evaluate::error_transform;
 use registration::geometry::centroid;
 use registration::protocol::{Init, Options, register};
 use registration::surface::{Matching, Surface};
-use registration::synthetic::{self, DigitizerOptions, sigma_from_95};
 use registration::verdict::{Criteria, judge};
+use tka_lab::synthetic::{self, DigitizerOptions, sigma_from_95};
 
 /// 200 points: 120 on the distal/anterior region (1), 80 on the sides (2); of region 1's, 70 %
 /// lifted along the outward normal by U(0.8, 1.8) mm (a 2 mm layer partly pierced), then 0.3 mm

@@ -17,17 +17,17 @@
 //! - Success: plain ICP (no restarts, no outlier pass) vs the full protocol, share of starts
 //!   within 1° and 1 mm.
 
-use crate::Error;
-use crate::evaluate::error_transform;
-use crate::geometry::centroid;
-use crate::io::Model;
-use crate::protocol::{Init, Options, Registration, register};
-use crate::surface::Surface;
 use crate::synthetic::{self, DigitizerOptions, SyntheticBone};
-use crate::wire::Bone;
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use registration::Error;
+use registration::evaluate::error_transform;
+use registration::geometry::centroid;
+use registration::io::Model;
+use registration::protocol::{Init, Options, Registration, register};
+use registration::surface::Surface;
+use registration::wire::Bone;
 use std::fmt::Write;
 
 /// A bone to experiment on: the model to register to, the triangles data are sampled on,
@@ -577,8 +577,8 @@ pub fn bias(spec: &Specimen, s: &Settings) -> Result<String, Error> {
         on_lattice.spacing() * 1000.0,
         trials
     );
-    use crate::icp::Metric;
-    use crate::surface::Matching;
+    use registration::icp::Metric;
+    use registration::surface::Matching;
     for (label, noise, start) in [
         // (noise label, σ, start offset in ° and mm)
         ("none", 0.0, 0.0f64),
@@ -615,7 +615,7 @@ pub fn bias(spec: &Specimen, s: &Settings) -> Result<String, Error> {
                         );
                         if let Ok((_, _)) = &r {
                             rms.push(
-                                crate::icp::rms_at(
+                                registration::icp::rms_at(
                                     surface,
                                     &data,
                                     &Isometry3::identity(),

@@ -6,18 +6,18 @@
 //! extra contours on the rounded end (distal condyles, tibial plateau) where 1 mm slices would
 //! leave gaps wider than ~1 mm on the surface. Neighbouring contours are stitched into an
 //! outward-oriented triangle mesh, so data can be sampled on the surface itself rather than at
-//! the model's points. Regions follow the simulator's convention ([`crate::io::Model::regions`]).
+//! the model's points. Regions follow the simulator's convention ([`registration::io::Model::regions`]).
 //!
 //! Each cross-section is a star-shaped curve `r(θ, z) = R(θ, z)·s(z)`: an ellipse whose axes blend
 //! from the shaft to the condyles or plateau, modulated by notches and bumps (intercondylar notch,
 //! trochlear groove, posterior condyles, epicondyles; tibial tuberosity and PCL fossa), and
 //! `s(z)` rounds the articular end off.
 
-use crate::io::Model;
-use crate::wire::Bone;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, RngExt};
 use rand_distr::{Distribution, Normal, UnitSphere};
+use registration::io::Model;
+use registration::wire::Bone;
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
 /// σ per axis of an isotropic Gaussian whose 3D error magnitude is below `x` with 95%
@@ -544,7 +544,7 @@ pub fn perturbation<R: Rng + ?Sized>(
     let dir: [f64; 3] = UnitSphere.sample(rng);
     let rot = UnitQuaternion::from_scaled_axis(Vector3::from(axis) * angle);
     Translation3::from(Vector3::from(dir) * distance)
-        * crate::geometry::rotation_about(centre, &rot)
+        * registration::geometry::rotation_about(centre, &rot)
 }
 
 /// Area share of each region label on the mesh.
@@ -579,7 +579,7 @@ mod tests {
                 b.bone,
                 m.points.len()
             );
-            let width = crate::io::extent(&m.points) * 1000.0;
+            let width = registration::io::extent(&m.points) * 1000.0;
             assert!((60.0..100.0).contains(&width), "{width}");
             // Outward: normals point away from the axis on the sides.
             let tris = m.triangles.as_ref().unwrap();
@@ -648,14 +648,19 @@ mod tests {
                 b.bone,
                 m.points.len(),
                 m.triangles.as_ref().unwrap().len(),
-                crate::io::extent(&m.points) * 1000.0
+                registration::io::extent(&m.points) * 1000.0
             );
             println!("  shares {:?}", region_shares(m, &b.triangle_regions));
-            let s = crate::surface::Surface::new(m).unwrap();
+            let s = registration::surface::Surface::new(m).unwrap();
             println!("  spacing {:.3} mm", s.spacing() * 1000.0);
             let path = std::env::temp_dir().join(format!("synthetic_{}.ply", b.bone.name()));
-            crate::io::write_ply(&path, m, crate::io::PlyEncoding::BinaryLittleEndian).unwrap();
-            let back = crate::io::read_model(&path).unwrap();
+            registration::io::write_ply(
+                &path,
+                m,
+                registration::io::PlyEncoding::BinaryLittleEndian,
+            )
+            .unwrap();
+            let back = registration::io::read_model(&path).unwrap();
             assert_eq!(back.points.len(), m.points.len());
         }
     }

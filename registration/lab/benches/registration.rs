@@ -3,7 +3,7 @@
 //! restarts, outlier pass, second registration) ≤ 10 ms median. Also the alternatives the
 //! kd-tree was picked against, and triangle matching.
 //!
-//! `cargo bench -p registration --bench registration`
+//! `cargo bench -p tka-lab --bench registration`
 
 // Benchmarks may unwrap: a failure is a broken benchmark, not input from outside.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -18,8 +18,8 @@ use registration::icp::{IcpOptions, Metric, step};
 use registration::io::Model;
 use registration::protocol::{Init, Options, register};
 use registration::surface::{Matching, Surface};
-use registration::synthetic::{self, DigitizerOptions, sigma_from_95};
 use std::hint::black_box;
+use tka_lab::synthetic::{self, DigitizerOptions, sigma_from_95};
 
 /// Model points of the benchmark.
 const MODEL_POINTS: usize = 12_000;

@@ -13,8 +13,8 @@ use rand_distr::{Distribution, Normal};
 use registration::Error;
 use registration::io::{PlyEncoding, write_ply, write_points_csv};
 use registration::report::write_init;
-use registration::synthetic::{self, DigitizerOptions, sigma_from_95};
 use registration::wire::Bone;
+use tka_lab::synthetic::{self, DigitizerOptions, sigma_from_95};
 
 /// The pose of the bone in the robot frame used by the generated files (robot_from_ct).
 pub fn robot_from_ct() -> Isometry3<f64> {
