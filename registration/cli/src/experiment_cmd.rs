@@ -4,8 +4,8 @@ use crate::args::{ExperimentArgs, MatchingArg, TableArg, bone_of};
 use registration::Error;
 use registration::io::read_model;
 use registration::wire::Bone;
+use tka_lab::digitizer::sigma_from_95;
 use tka_lab::experiment::{self, Settings, Specimen};
-use tka_lab::synthetic::sigma_from_95;
 
 /// Runs the subcommand.
 pub fn run(a: &ExperimentArgs) -> Result<(), Error> {

@@ -14,7 +14,8 @@ use registration::Error;
 use registration::io::{PlyEncoding, write_ply, write_points_csv};
 use registration::report::write_init;
 use registration::wire::Bone;
-use tka_lab::synthetic::{self, DigitizerOptions, sigma_from_95};
+use tka_lab::digitizer::{DigitizerOptions, Regions, digitize_mesh, sigma_from_95};
+use tka_lab::synthetic;
 
 /// The pose of the bone in the robot frame used by the generated files (robot_from_ct).
 pub fn robot_from_ct() -> Isometry3<f64> {
@@ -40,18 +41,19 @@ pub fn run(a: &SyntheticArgs) -> Result<(), Error> {
         Bone::Femur => vec![(1, 0.75), (2, 0.25)],
         Bone::Tibia => vec![(1, 0.6), (2, 0.25), (3, 0.15)],
     };
-    let d = synthetic::digitize(
+    let d = digitize_mesh(
         &b.model,
         &b.triangle_regions,
         &DigitizerOptions {
             count: a.count,
-            regions,
+            regions: Regions::Shares(regions),
             noise_sigma: sigma_from_95(a.noise_mm / 1000.0),
             outlier_fraction: a.outliers,
             outlier_offset: (0.002, 0.006),
         },
         &mut rng,
-    );
+    )
+    .map_err(|e| Error::Usage(e.to_string()))?;
     let pose = robot_from_ct();
     let to_robot = |p: &Point3<f64>| pose * p;
     write_points_csv(

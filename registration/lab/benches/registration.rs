@@ -19,7 +19,8 @@ use registration::io::Model;
 use registration::protocol::{Init, Options, register};
 use registration::surface::{Matching, Surface};
 use std::hint::black_box;
-use tka_lab::synthetic::{self, DigitizerOptions, sigma_from_95};
+use tka_lab::digitizer::{DigitizerOptions, Regions, digitize_mesh, sigma_from_95};
+use tka_lab::synthetic;
 
 /// Model points of the benchmark.
 const MODEL_POINTS: usize = 12_000;
@@ -56,18 +57,19 @@ fn setup() -> Setup {
         regions: None,
     };
     let mut rng = ChaCha8Rng::seed_from_u64(42);
-    let d = synthetic::digitize(
+    let d = digitize_mesh(
         &b.model,
         &b.triangle_regions,
         &DigitizerOptions {
             count: 200,
-            regions: vec![(1, 0.75), (2, 0.25)],
+            regions: Regions::Shares(vec![(1, 0.75), (2, 0.25)]),
             noise_sigma: sigma_from_95(0.0003),
             outlier_fraction: 0.05,
             outlier_offset: (0.002, 0.006),
         },
         &mut rng,
-    );
+    )
+    .unwrap();
     let robot_from_ct = Isometry3::new(Vector3::new(0.6, -0.1, 0.3), Vector3::new(0.1, 0.2, -0.3));
     let pick = Normal::new(0.0, 0.0015).unwrap();
     let data_landmarks = b

@@ -17,7 +17,8 @@
 //! - Success: plain ICP (no restarts, no outlier pass) vs the full protocol, share of starts
 //!   within 1° and 1 mm.
 
-use crate::synthetic::{self, DigitizerOptions, SyntheticBone};
+use crate::digitizer::{self, DigitizerOptions, Regions, digitize_mesh, gaussian};
+use crate::synthetic::{self, SyntheticBone};
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -174,31 +175,36 @@ fn truth() -> Isometry3<f64> {
     Isometry3::new(Vector3::new(0.6, -0.1, 0.3), Vector3::new(0.1, 0.2, -0.3))
 }
 
-/// Samples a data set (model frame).
+/// Samples a data set (model frame): the digitizer on the mesh, or around the vertices of a
+/// model without triangles.
 fn sample(
     spec: &Specimen,
     count: usize,
     regions: &[(u8, f64)],
     s: &Settings,
     rng: &mut ChaCha8Rng,
-) -> Vec<Point3<f64>> {
+) -> Result<Vec<Point3<f64>>, Error> {
     let opts = DigitizerOptions {
         count,
-        regions: regions.to_vec(),
+        regions: Regions::Shares(regions.to_vec()),
         noise_sigma: s.noise_sigma,
         outlier_fraction: s.outlier_fraction,
         outlier_offset: s.outlier_offset,
     };
     match &spec.mesh {
-        Some((mesh, tri_regions)) => synthetic::digitize(mesh, tri_regions, &opts, rng).points,
-        None => sample_near_vertices(&spec.model, &opts, rng),
+        Some((mesh, tri_regions)) => digitize_mesh(mesh, tri_regions, &opts, rng)
+            .map(|d| d.points)
+            .map_err(|e| Error::Usage(format!("{}: {e}", spec.label))),
+        None => Ok(sample_near_vertices(&spec.model, regions, &opts, rng)),
     }
 }
 
-/// Without a mesh: a random vertex of the region, moved within half the vertex spacing along
-/// its tangent plane (so data do not sit on vertices), then noise and outliers.
+/// Without a mesh (a point cloud has no area to sample by): a random vertex of the region,
+/// moved within half the vertex spacing along its tangent plane (so data do not sit on
+/// vertices), then the digitizer's noise, and outliers with probability `outlier_fraction`.
 fn sample_near_vertices(
     model: &Model,
+    shares: &[(u8, f64)],
     opts: &DigitizerOptions,
     rng: &mut ChaCha8Rng,
 ) -> Vec<Point3<f64>> {
@@ -206,9 +212,9 @@ fn sample_near_vertices(
         return Vec::new();
     };
     let regions = model.regions.clone().unwrap_or_default();
-    let noise = rand_distr::Normal::new(0.0, opts.noise_sigma.max(0.0)).ok();
+    let sigma = opts.noise_sigma.max(0.0);
     let mut out = Vec::new();
-    for (region, share) in &opts.regions {
+    for (region, share) in shares {
         let idx: Vec<usize> = (0..model.points.len())
             .filter(|&i| regions.get(i) == Some(region))
             .collect();
@@ -229,10 +235,7 @@ fn sample_near_vertices(
                 rng.random::<f64>() * std::f64::consts::TAU,
             );
             let mut p = model.points[i] + (a * phi.cos() + b * phi.sin()) * r;
-            if let Some(noise) = noise {
-                use rand_distr::Distribution;
-                p += Vector3::new(noise.sample(rng), noise.sample(rng), noise.sample(rng));
-            }
+            p += gaussian(rng, sigma);
             if rng.random::<f64>() < opts.outlier_fraction {
                 let (lo, hi) = opts.outlier_offset;
                 p += nrm * (lo + (hi - lo) * rng.random::<f64>());
@@ -333,7 +336,7 @@ fn femur_mix() -> Vec<(u8, f64)> {
 pub fn table2(spec: &Specimen, s: &Settings) -> Result<String, Error> {
     let surface = Surface::new(&spec.model)?;
     let mut rng = ChaCha8Rng::seed_from_u64(s.seed ^ 0x7ab1e2);
-    let data = sample(spec, 144, &femur_mix(), s, &mut rng);
+    let data = sample(spec, 144, &femur_mix(), s, &mut rng)?;
     let trials = if s.trials == 0 { 20 } else { s.trials };
     let mut out = format!(
         "Table 2 — femur multiple test ({}, {} data points over regions 1+2, {} perturbations per magnitude)\n\n| perturbation | error | before outlier elimination | after outlier elimination |\n|---|---|---|---|\n",
@@ -386,7 +389,7 @@ pub fn table3(spec: &Specimen, s: &Settings) -> Result<String, Error> {
         for n in [50, 100, 200] {
             let res = (0..trials)
                 .map(|_| {
-                    let data = sample(spec, n, &mix, s, &mut rng);
+                    let data = sample(spec, n, &mix, s, &mut rng)?;
                     trial(
                         &surface,
                         spec,
@@ -432,7 +435,7 @@ pub fn table4(spec: &Specimen, s: &Settings) -> Result<String, Error> {
         spec.label, trials
     );
     for (name, mix) in tibia_mixes() {
-        let data = sample(spec, 200, &mix, s, &mut rng);
+        let data = sample(spec, 200, &mix, s, &mut rng)?;
         let mut cells = Vec::new();
         for mag in MAGNITUDES {
             let res = (0..trials)
@@ -518,7 +521,7 @@ pub fn success(
                 ChaCha8Rng::seed_from_u64(s.seed ^ 0x5cce55u64.wrapping_add(name.len() as u64));
             let res = (0..trials)
                 .map(|_| {
-                    let data = sample(spec, 200, mix, &st, &mut rng);
+                    let data = sample(spec, 200, mix, &st, &mut rng)?;
                     trial(
                         &surface,
                         spec,
@@ -583,7 +586,7 @@ pub fn bias(spec: &Specimen, s: &Settings) -> Result<String, Error> {
         // (noise label, σ, start offset in ° and mm)
         ("none", 0.0, 0.0f64),
         ("none", 0.0, 2.0),
-        ("0.3 mm (95%)", synthetic::sigma_from_95(0.0003), 2.0),
+        ("0.3 mm (95%)", digitizer::sigma_from_95(0.0003), 2.0),
     ] {
         for (surface, matching) in [
             (&on_lattice, Matching::Vertices),
@@ -603,7 +606,7 @@ pub fn bias(spec: &Specimen, s: &Settings) -> Result<String, Error> {
                 let mut rms = Vec::new();
                 let res = (0..trials)
                     .map(|_| {
-                        let data = sample(spec, 200, &mix, &st, &mut rng);
+                        let data = sample(spec, 200, &mix, &st, &mut rng)?;
                         let r = trial(
                             surface,
                             spec,
@@ -675,7 +678,7 @@ mod tests {
         assert!(spec.mesh.is_none());
         let settings = Settings {
             options: Options::default(),
-            noise_sigma: synthetic::sigma_from_95(0.0003),
+            noise_sigma: digitizer::sigma_from_95(0.0003),
             outlier_fraction: 0.05,
             outlier_offset: (0.002, 0.006),
             trials: 1,
@@ -692,7 +695,7 @@ mod tests {
             "the bias table needs a mesh"
         );
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let pts = sample(&spec, 100, &[(1, 0.75), (2, 0.25)], &settings, &mut rng);
+        let pts = sample(&spec, 100, &[(1, 0.75), (2, 0.25)], &settings, &mut rng).unwrap();
         assert_eq!(pts.len(), 100);
     }
 

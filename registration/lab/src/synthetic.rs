@@ -1,5 +1,5 @@
-//! Synthetic bones and a simulated digitizer, for tests, benchmarks and `tka-register
-//! experiment` (this crate may not depend on `sim`).
+//! Synthetic bones for tests, benchmarks and `tka-register experiment` (this crate may not
+//! depend on `sim`); they are digitized by [`crate::digitizer`].
 //!
 //! A bone is a stack of closed contours on 1 mm CT slices (x mediolateral, y anteroposterior with
 //! +y anterior, z proximodistal with +z proximal), each contour sampled every ~1 mm of arc, plus
@@ -14,18 +14,11 @@
 //! `s(z)` rounds the articular end off.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use rand::{Rng, RngExt};
-use rand_distr::{Distribution, Normal, UnitSphere};
+use rand::Rng;
+use rand_distr::{Distribution, UnitSphere};
 use registration::io::Model;
 use registration::wire::Bone;
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
-
-/// σ per axis of an isotropic Gaussian whose 3D error magnitude is below `x` with 95%
-/// probability: `x / 2.7955` (the χ distribution with 3 degrees of freedom). "0.3 mm at 95%"
-/// (the paper's FARO arm) is σ = 0.1073 mm.
-pub fn sigma_from_95(x: f64) -> f64 {
-    x / 2.795_483_482_915_108
-}
 
 /// A generated bone: the mesh model with regions, and the reference points of the paper's
 /// experiments.
@@ -428,109 +421,6 @@ fn make(bone: Bone) -> SyntheticBone {
     }
 }
 
-/// What the simulated digitizer collects.
-#[derive(Debug, Clone, PartialEq)]
-pub struct DigitizerOptions {
-    /// Number of points.
-    pub count: usize,
-    /// `(region, share)`: the share of the points taken from each region (shares sum to 1).
-    pub regions: Vec<(u8, f64)>,
-    /// σ per axis of the isotropic Gaussian noise, metres (see [`sigma_from_95`]).
-    pub noise_sigma: f64,
-    /// Fraction of the points that are gross outliers (soft tissue, cartilage).
-    pub outlier_fraction: f64,
-    /// Outliers sit this far off the surface, along the outward normal, metres (uniform).
-    pub outlier_offset: (f64, f64),
-}
-
-/// A simulated digitization, in the model (CT) frame.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Digitized {
-    /// The points.
-    pub points: Vec<Point3<f64>>,
-    /// Which of them are gross outliers.
-    pub outlier: Vec<bool>,
-}
-
-/// Samples points uniformly by area on the triangles of the chosen regions, adds noise and
-/// outliers. Deterministic for a given `rng` state.
-pub fn digitize<R: Rng + ?Sized>(
-    model: &Model,
-    triangle_regions: &[u8],
-    opts: &DigitizerOptions,
-    rng: &mut R,
-) -> Digitized {
-    let tris = model.triangles.as_deref().unwrap_or(&[]);
-    let areas: Vec<f64> = tris
-        .iter()
-        .map(|t| {
-            let [a, b, c] = t.map(|i| model.points[i as usize]);
-            0.5 * (b - a).cross(&(c - a)).norm()
-        })
-        .collect();
-    // Exact counts per region, largest remainders last.
-    let mut counts: Vec<usize> = opts
-        .regions
-        .iter()
-        .map(|(_, s)| (s * opts.count as f64).floor() as usize)
-        .collect();
-    let mut k = 0;
-    while counts.iter().sum::<usize>() < opts.count && !counts.is_empty() {
-        let len = counts.len();
-        counts[k % len] += 1;
-        k += 1;
-    }
-    let noise = Normal::new(0.0, opts.noise_sigma.max(0.0)).ok();
-    let mut points = Vec::with_capacity(opts.count);
-    let mut normals = Vec::with_capacity(opts.count);
-    for ((region, _), &n) in opts.regions.iter().zip(&counts) {
-        let idx: Vec<usize> = (0..tris.len())
-            .filter(|&t| triangle_regions.get(t) == Some(region))
-            .collect();
-        let total: f64 = idx.iter().map(|&t| areas[t]).sum();
-        if idx.is_empty() || !(total > 0.0) {
-            continue;
-        }
-        let mut cdf = Vec::with_capacity(idx.len());
-        let mut run = 0.0;
-        for &t in &idx {
-            run += areas[t];
-            cdf.push(run);
-        }
-        for _ in 0..n {
-            let u = rng.random::<f64>() * total;
-            let pos = cdf.partition_point(|&c| c < u).min(idx.len() - 1);
-            let t = tris[idx[pos]];
-            let [a, b, c] = t.map(|i| model.points[i as usize]);
-            let (mut r1, mut r2) = (rng.random::<f64>(), rng.random::<f64>());
-            if r1 + r2 > 1.0 {
-                r1 = 1.0 - r1;
-                r2 = 1.0 - r2;
-            }
-            points.push(a + (b - a) * r1 + (c - a) * r2);
-            normals.push((b - a).cross(&(c - a)).normalize());
-        }
-    }
-    if let Some(noise) = noise {
-        for p in &mut points {
-            *p += Vector3::new(noise.sample(rng), noise.sample(rng), noise.sample(rng));
-        }
-    }
-    let n_out = (opts.outlier_fraction * points.len() as f64).round() as usize;
-    let mut outlier = vec![false; points.len()];
-    let mut order: Vec<usize> = (0..points.len()).collect();
-    for i in 0..n_out.min(points.len()) {
-        let j = rng.random_range(i..points.len());
-        order.swap(i, j);
-        let o = order[i];
-        let (lo, hi) = opts.outlier_offset;
-        let off = lo + (hi - lo) * rng.random::<f64>();
-        points[o] += normals[o] * off;
-        outlier[o] = true;
-    }
-    Digitized { points, outlier }
-}
-
 /// A rigid perturbation of exactly `angle` (rad) about a random axis through `centre`, followed
 /// by a translation of exactly `distance` (m) in a random direction (the paper's "rototranslations
 /// of random directions").
@@ -567,7 +457,6 @@ pub fn region_shares(model: &Model, triangle_regions: &[u8]) -> Vec<(u8, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
 
     #[test]
     fn bones_have_the_papers_size_and_closed_outward_meshes() {
@@ -620,25 +509,6 @@ mod tests {
     }
 
     #[test]
-    fn digitizer_is_seeded_and_honours_the_options() {
-        let f = femur();
-        let opts = DigitizerOptions {
-            count: 200,
-            regions: vec![(1, 0.75), (2, 0.25)],
-            noise_sigma: sigma_from_95(0.0003),
-            outlier_fraction: 0.1,
-            outlier_offset: (0.002, 0.006),
-        };
-        let mut a = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let mut b = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let da = digitize(&f.model, &f.triangle_regions, &opts, &mut a);
-        let db = digitize(&f.model, &f.triangle_regions, &opts, &mut b);
-        assert_eq!(da, db);
-        assert_eq!(da.points.len(), 200);
-        assert_eq!(da.outlier.iter().filter(|&&o| o).count(), 20);
-    }
-
-    #[test]
     #[ignore]
     fn print_stats() {
         for b in [femur(), tibia()] {
@@ -663,10 +533,5 @@ mod tests {
             let back = registration::io::read_model(&path).unwrap();
             assert_eq!(back.points.len(), m.points.len());
         }
-    }
-
-    #[test]
-    fn sigma_convention() {
-        assert!((sigma_from_95(0.3) - 0.1073).abs() < 1e-4);
     }
 }

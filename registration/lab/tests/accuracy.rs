@@ -12,7 +12,8 @@ use registration::geometry::centroid;
 use registration::io::Model;
 use registration::protocol::{Init, Options, register};
 use registration::surface::{Matching, Surface};
-use tka_lab::synthetic::{self, DigitizerOptions, SyntheticBone, sigma_from_95};
+use tka_lab::digitizer::{DigitizerOptions, Regions, digitize_mesh, sigma_from_95};
+use tka_lab::synthetic::{self, SyntheticBone};
 
 fn robot_from_ct() -> Isometry3<f64> {
     Isometry3::new(Vector3::new(0.6, -0.1, 0.3), Vector3::new(0.1, 0.2, -0.3))
@@ -47,18 +48,19 @@ fn trial(
     seed: u64,
 ) -> Trial {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let d = synthetic::digitize(
+    let d = digitize_mesh(
         &b.model,
         &b.triangle_regions,
         &DigitizerOptions {
             count: 200,
-            regions: regions.to_vec(),
+            regions: Regions::Shares(regions.to_vec()),
             noise_sigma: sigma_from_95(noise_95_mm / 1000.0),
             outlier_fraction: outliers,
             outlier_offset: (0.002, 0.006),
         },
         &mut rng,
-    );
+    )
+    .unwrap();
     let truth = robot_from_ct().inverse();
     let data: Vec<Point3<f64>> = d.points.iter().map(|p| robot_from_ct() * p).collect();
     let pert = synthetic::perturbation(
@@ -286,18 +288,19 @@ fn landmarks_with_picking_error_start_the_protocol() {
     let b = synthetic::femur();
     let surface = Surface::new(&lattice(&b)).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(9);
-    let d = synthetic::digitize(
+    let d = digitize_mesh(
         &b.model,
         &b.triangle_regions,
         &DigitizerOptions {
             count: 200,
-            regions: vec![(1, 0.75), (2, 0.25)],
+            regions: Regions::Shares(vec![(1, 0.75), (2, 0.25)]),
             noise_sigma: sigma_from_95(0.0003),
             outlier_fraction: 0.05,
             outlier_offset: (0.002, 0.006),
         },
         &mut rng,
-    );
+    )
+    .unwrap();
     let pick = Normal::new(0.0, 0.002).unwrap();
     let data_lm: Vec<Point3<f64>> = b
         .landmarks

@@ -20,7 +20,7 @@ use registration::reregister::{MonitorHint, QuickOptions, judge, reregister};
 use registration::surface::{Matching, Surface};
 use registration::verdict::Criteria;
 use std::path::Path;
-use tka_lab::synthetic::{self, DigitizerOptions};
+use tka_lab::digitizer::{DigitizerOptions, Regions, digitize_mesh};
 
 /// One bone of `data/bones`: its mesh (`.stl`) and surface, each triangle's region (from the
 /// nearest vertex of the `.ply`, which carries them), and the targets: the centroids of its
@@ -102,12 +102,12 @@ fn patch(
     assert!(chosen.iter().filter(|&&c| c == 1).count() > count);
     let opts = DigitizerOptions {
         count,
-        regions: vec![(1, 1.0)],
+        regions: Regions::Shares(vec![(1, 1.0)]),
         noise_sigma: sigma,
         outlier_fraction: 0.0,
         outlier_offset: (0.002, 0.006),
     };
-    synthetic::digitize(&b.mesh, &chosen, &opts, rng).points
+    digitize_mesh(&b.mesh, &chosen, &opts, rng).unwrap().points
 }
 
 /// The protocol as `tka-register` runs it on a mesh: triangles.

@@ -2,6 +2,11 @@
 //! touched on the exposed bone, in the robot frame, with the instrument's noise, outliers off the
 //! bone (cartilage and soft tissue), and the four preregistration landmarks with a picking error.
 //!
+//! The points themselves — area-uniform samples moved onto the exact surface, the outliers, the
+//! instrument noise and its χ constant — are the laboratory's one digitizer
+//! ([`tka_lab::digitizer`]), on this simulator's bones ([`Digitizer`] is its
+//! [`Touchable`]); the landmarks and the cartilage are added here.
+//!
 //! The bone is placed in the robot frame by a true `robot_from_ct`; everything the registration
 //! may not know (that pose, the true surface points, which points are outliers, where the
 //! landmarks were really touched) is kept in [`DigitizedCase`] for scoring. Seeded: the same
@@ -16,15 +21,15 @@ pub use files::{read_pose, write_case};
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
+use rand_distr::StandardNormal;
+use tka_lab::digitizer::{DigitizerOptions, Regions, Touchable, gaussian};
 
 use crate::bone::mesh::{TriMesh, bone_surface};
 use crate::bone::{BoneError, BoneKind, BoneShape};
 
-/// √(χ²₃ at 95%): the ratio of the 95th percentile of the 3D error magnitude of an isotropic
-/// Gaussian to its per-axis σ. "0.3 mm at 95%" means σ = 0.3 / 2.7955 = 0.1073 mm per axis
-/// (the convention shared with the registration crate).
-pub const CHI3_95: f64 = 2.795_483_5;
+/// √(χ²₃ at 95%) = 2.795 483 482 915 108: "0.3 mm at 95%" means σ = 0.3 / 2.7955 = 0.1073 mm
+/// per axis. The one definition is the laboratory's digitizer's.
+pub use tka_lab::digitizer::CHI3_95;
 
 /// What to digitize and how badly.
 #[derive(Debug, Clone, PartialEq)]
@@ -235,55 +240,21 @@ impl<B: BoneShape> Digitizer<B> {
         });
         let sigma = config.sigma_m();
 
-        // Area-weighted choice of triangles in the selected regions.
-        let mut cumulative = Vec::with_capacity(self.mesh.triangles.len());
-        let mut chosen = Vec::with_capacity(self.mesh.triangles.len());
-        let mut total = 0.0;
-        for (t, r) in self.mesh.triangles.iter().zip(&self.triangle_regions) {
-            if regions.contains(r) {
-                total += self.mesh.triangle_area(t);
-                cumulative.push(total);
-                chosen.push(*t);
-            }
-        }
-        if chosen.is_empty() {
-            return Err(BoneError::EmptyRegions { bone: kind.name() });
-        }
-
-        // Which points are outliers: exactly round(share · N) of them, at random.
-        let n = config.points;
-        let k = ((config.outlier_fraction * n as f64).round() as usize).min(n);
-        let mut order: Vec<usize> = (0..n).collect();
-        for i in 0..k {
-            let j = rng.random_range(i..n);
-            order.swap(i, j);
-        }
-        let mut outliers = order[..k].to_vec();
-        outliers.sort_unstable();
-        let mut is_outlier = vec![false; n];
-        for &i in &outliers {
-            is_outlier[i] = true;
-        }
-
-        let mut points_robot_m = Vec::with_capacity(n);
-        let mut surface_ct_m = Vec::with_capacity(n);
-        let mut point_regions = Vec::with_capacity(n);
-        for &outlier in &is_outlier {
-            let (s, r) = self.sample_surface(&mut rng, &cumulative, &chosen, total, &regions)?;
-            let mut p = s;
-            if outlier {
-                let (lo, hi) = config.outlier_offset_m;
-                let offset = if hi > lo {
-                    rng.random_range(lo..hi)
-                } else {
-                    lo
-                };
-                p += self.bone.normal(&s) * offset;
-            }
-            points_robot_m.push(robot_from_ct * p + gaussian(&mut rng, sigma));
-            surface_ct_m.push(s);
-            point_regions.push(r);
-        }
+        // The surface points, their outliers and the instrument noise: the one digitizer.
+        let options = DigitizerOptions {
+            count: config.points,
+            regions: Regions::ByArea(regions),
+            noise_sigma: sigma,
+            outlier_fraction: config.outlier_fraction,
+            outlier_offset: config.outlier_offset_m,
+        };
+        let drawn = tka_lab::digitizer::digitize(self, robot_from_ct, &options, &mut rng)
+            .map_err(|_| BoneError::EmptyRegions { bone: kind.name() })?;
+        let outliers = drawn.outlier_indices();
+        let is_outlier = drawn.outlier;
+        let mut points_robot_m = drawn.points;
+        let surface_ct_m = drawn.surface;
+        let point_regions = drawn.regions;
 
         let mut cartilage = self.add_cartilage(
             robot_from_ct,
@@ -429,40 +400,6 @@ impl<B: BoneShape> Digitizer<B> {
         off
     }
 
-    /// A point uniformly distributed (by area) over the selected regions of the true surface.
-    fn sample_surface(
-        &self,
-        rng: &mut ChaCha8Rng,
-        cumulative: &[f64],
-        triangles: &[[u32; 3]],
-        total: f64,
-        regions: &[u8],
-    ) -> Result<(Point3<f64>, u8), BoneError> {
-        // A sample projected across a region boundary is drawn again; boundaries are a small
-        // share of any region, so this ends quickly.
-        for _ in 0..1000 {
-            let u = rng.random::<f64>() * total;
-            let i = cumulative
-                .partition_point(|&c| c <= u)
-                .min(triangles.len() - 1);
-            let t = triangles[i];
-            let [a, b, c] = t.map(|v| self.mesh.vertices[v as usize]);
-            let (r1, r2): (f64, f64) = (rng.random(), rng.random());
-            let s = r1.sqrt();
-            let p = Point3::from(
-                a.coords * (1.0 - s) + b.coords * (s * (1.0 - r2)) + c.coords * (s * r2),
-            );
-            let q = self.bone.project_to_surface(&p);
-            let r = self.bone.region(&q);
-            if regions.contains(&r) {
-                return Ok((q, r));
-            }
-        }
-        Err(BoneError::EmptyRegions {
-            bone: self.bone.kind().name(),
-        })
-    }
-
     /// Where a surgeon aiming at `target` touches the bone: displaced along the surface by an
     /// isotropic tangential Gaussian of RMS `error_m`, then onto the surface.
     fn pick(&self, rng: &mut ChaCha8Rng, target: &Point3<f64>, error_m: f64) -> Point3<f64> {
@@ -482,10 +419,29 @@ impl<B: BoneShape> Digitizer<B> {
     }
 }
 
-/// An isotropic Gaussian vector with per-axis standard deviation `sigma`.
-fn gaussian(rng: &mut ChaCha8Rng, sigma: f64) -> Vector3<f64> {
-    let mut v = || -> f64 { StandardNormal.sample(rng) };
-    Vector3::new(v(), v(), v()) * sigma
+/// The simulator's bone as the laboratory's digitizer touches it: samples drawn on the 1 mm
+/// sampling mesh are projected onto the exact surface, and the region and normal are the bone's.
+impl<B: BoneShape> Touchable for Digitizer<B> {
+    fn vertices(&self) -> &[Point3<f64>] {
+        &self.mesh.vertices
+    }
+    fn triangles(&self) -> &[[u32; 3]] {
+        &self.mesh.triangles
+    }
+    fn triangle_regions(&self) -> &[u8] {
+        &self.triangle_regions
+    }
+    fn onto_surface(&self, p: &Point3<f64>, _t: usize) -> (Point3<f64>, u8) {
+        let q = self.bone.project_to_surface(p);
+        let r = self.bone.region(&q);
+        (q, r)
+    }
+    fn normal(&self, s: &Point3<f64>, _t: usize) -> Vector3<f64> {
+        self.bone.normal(s)
+    }
+    fn triangle_area(&self, t: usize) -> f64 {
+        self.mesh.triangle_area(&self.mesh.triangles[t])
+    }
 }
 
 /// Where the bone lies on the table in front of the arm: the default placement of its plan
@@ -502,29 +458,4 @@ pub fn describe_regions(kind: BoneKind, regions: &[u8]) -> String {
     let names: Vec<&str> = regions.iter().map(|&r| kind.region_name(r)).collect();
     let codes: Vec<String> = regions.iter().map(u8::to_string).collect();
     format!("{} ({})", codes.join(","), names.join("; "))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn chi3_95_is_the_95th_percentile_of_a_3d_gaussian_magnitude() {
-        // P(|e| <= r) for e ~ N(0, I3): erf(r/√2) - √(2/π) r exp(-r²/2).
-        let r = CHI3_95;
-        let p = libm_erf(r / std::f64::consts::SQRT_2)
-            - (2.0 / std::f64::consts::PI).sqrt() * r * (-r * r / 2.0).exp();
-        assert!((p - 0.95).abs() < 1e-6, "{p}");
-    }
-
-    /// erf by its Taylor series (converges for the small arguments used here).
-    fn libm_erf(x: f64) -> f64 {
-        let mut term = x;
-        let mut sum = x;
-        for n in 1..200 {
-            term *= -x * x / n as f64;
-            sum += term / (2 * n + 1) as f64;
-        }
-        sum * 2.0 / std::f64::consts::PI.sqrt()
-    }
 }

@@ -56,7 +56,8 @@ mod tests {
         };
         let (mut deg, mut mm) = (Vec::new(), Vec::new());
         for seed in 0..200 {
-            let r = observed_reference(&truth, f, &cfg, 0.3e-3 / 2.7955, seed, 1);
+            let r =
+                observed_reference(&truth, f, &cfg, 0.3e-3 / crate::digitizer::CHI3_95, seed, 1);
             let e = truth.inverse() * r;
             deg.push(e.rotation.angle().to_degrees());
             let c = f.iter().map(|p| p.coords).sum::<Vector3<f64>>() / 5.0;
