@@ -196,3 +196,56 @@ fn abort_ends_the_job() {
     // Ready is earned again from the registrations.
     assert_eq!(to(m.handle(Event::RegistrationsReady(true))), Mode::Ready);
 }
+
+/// The log's JSON of a cause is a public contract: the enums serialise to the codes the log
+/// always had (`{"gate_stop":"estop"}`, `{"loop":"ik_no_solution"}`).
+#[test]
+fn causes_serialise_to_the_codes_the_log_always_had() {
+    let json = |c: Cause| serde_json::to_value(c).unwrap();
+    assert_eq!(
+        json(Cause::GateStop(Reason::EStop)),
+        serde_json::json!({"gate_stop": "estop"})
+    );
+    assert_eq!(
+        json(Cause::Loop(LoopPause::IkNoSolution)),
+        serde_json::json!({"loop": "ik_no_solution"})
+    );
+    assert_eq!(
+        json(Cause::Operator(Op::Start)),
+        serde_json::json!({"operator": "start"})
+    );
+    for r in Reason::ALL {
+        assert_eq!(json(Cause::GateStop(*r))["gate_stop"], r.code());
+    }
+    assert_eq!(StopReason::Gate(Reason::WrenchStale).code(), "wrench_stale");
+    assert_eq!(
+        StopReason::Fault(HardwareFault::ForceSensor).code(),
+        "force_sensor_fault"
+    );
+}
+
+/// Every cause of a transition into Paused is counted under its own code.
+#[test]
+fn pause_causes_have_the_codes_of_stats_json() {
+    let of = |c: Cause| PauseCause::of(&c).code();
+    assert_eq!(of(Cause::Operator(Op::Pause)), "operator");
+    assert_eq!(of(Cause::Operator(Op::JogOff)), "operator");
+    let bone = BoneName(Bone::Tibia);
+    assert_eq!(
+        of(Cause::Registration(bone, RegistrationHazard::PublisherLost)),
+        "registration_publisher_lost"
+    );
+    assert_eq!(
+        of(Cause::Registration(
+            bone,
+            RegistrationHazard::NewRegistration
+        )),
+        "registration_new"
+    );
+    assert_eq!(
+        of(Cause::Registration(bone, RegistrationHazard::Rejected)),
+        "registration_rejected"
+    );
+    assert_eq!(of(Cause::ResetAccepted), "reset_after_stop");
+    assert_eq!(of(Cause::Loop(LoopPause::IkNoSolution)), "ik_no_solution");
+}
