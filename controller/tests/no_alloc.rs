@@ -1,47 +1,19 @@
 //! What the 1 kHz loop calls allocates nothing: trajectory sampling with a cursor, the
 //! nearest-solution IK (analytic and damped), FK, the Jacobian, all eight IK solutions and the
-//! singularity measures — counted by a global allocator over many cycles.
+//! singularity measures — counted on this thread by the counting global allocator
+//! (`alloc_count`) over many cycles.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-
 use controller::kinematics::{IkOptions, Puma560};
 use controller::path::{Cursor, JointMove, ReachOptions, plan_trajectory};
 use controller::plan::Plan;
+use controller::rt::alloc::{CountingAllocator, count_this_thread, thread_counts};
 use safety::types::ToolKinematics;
 
-struct Counting;
-
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards every call to the system allocator unchanged; it only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same layout contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `System.alloc` with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: `ptr` came from `System.alloc` with this layout.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn the_loop_path_allocates_nothing() {
@@ -71,7 +43,8 @@ fn the_loop_path_allocates_nothing() {
     let (dt, mut s) = (0.001, 0.0);
     let mut checksum = 0.0;
 
-    COUNTING.store(true, Ordering::SeqCst);
+    let before = thread_counts();
+    count_this_thread(true);
     for cycle in 0..200_000u32 {
         // The gate's scale varies: monotone, variable steps.
         let scale = if cycle % 1000 < 300 { 0.5 } else { 1.0 };
@@ -106,11 +79,12 @@ fn the_loop_path_allocates_nothing() {
             .unwrap()
             .q_rad;
     }
-    COUNTING.store(false, Ordering::SeqCst);
+    count_this_thread(false);
+    let counted = thread_counts().since(&before);
     assert!(checksum.is_finite() && qd[0].is_finite());
     assert_eq!(
-        ALLOCATIONS.load(Ordering::SeqCst),
+        counted.allocating_calls(),
         0,
-        "allocations on the loop path"
+        "allocations on the loop path: {counted:?}"
     );
 }

@@ -2,61 +2,27 @@
 //! the same) and `RegistrationMsg::validate` (the controller's loop validates every message)
 //! and one ICP iteration allocate nothing once warmed up; a new publisher costs the subscriber
 //! allocations once.
-//! A counting global allocator counts the allocations made by the current thread only.
+//! The counting global allocator (`alloc_count`) counts the allocations made by the current
+//! thread only.
 
 // Tests may unwrap: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use alloc_count::{CountingAllocator, counted};
 use nalgebra::{Isometry3, Vector3};
 use registration::icp::{IcpOptions, step};
 use registration::io::Model;
 use registration::ipc::{self, Isolation, Publisher, Subscriber};
 use registration::surface::Surface;
 use registration::wire::{Bone, RegistrationSummary};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-// SAFETY: forwards every call to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(|c| c.get()) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.with(|c| c.get()) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 /// Allocations made by this thread while `f` runs.
-fn allocations<T>(f: impl FnOnce() -> T) -> (usize, T) {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    COUNTING.with(|c| c.set(true));
-    let out = f();
-    COUNTING.with(|c| c.set(false));
-    (ALLOCATIONS.load(Ordering::Relaxed) - before, out)
+fn allocations<T>(f: impl FnOnce() -> T) -> (u64, T) {
+    let (out, c) = counted(f);
+    (c.allocating_calls(), out)
 }
 
 #[test]

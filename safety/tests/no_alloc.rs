@@ -1,58 +1,19 @@
-//! The gate and the jog allocate nothing: a counting global allocator watches this thread over
-//! thousands of cycles through every context, scaling, stops, resets and jog.
+//! The gate and the jog allocate nothing: the counting global allocator (`alloc_count`)
+//! watches this thread over thousands of cycles through every context, scaling, stops, resets
+//! and jog.
 
 // Test code: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
+use alloc_count::{CountingAllocator, count_this_thread, counted, thread_counts};
 use common::*;
 use nalgebra::Vector3;
 use safety::{Jog, JogConfig, JogInput, JogMode, MotionContext, Wrench};
 
-struct Counting;
-
-thread_local! {
-    // Per thread, so that tests running in parallel do not count each other.
-    static WATCHING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn count() {
-    if WATCHING.with(Cell::get) {
-        ALLOCATIONS.with(|n| n.set(n.get() + 1));
-    }
-}
-
-fn allocations() -> usize {
-    ALLOCATIONS.with(Cell::get)
-}
-
-// SAFETY: forwards every call to the system allocator unchanged; it only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `System.alloc` with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn thousands_of_cycles_allocate_nothing() {
@@ -61,7 +22,8 @@ fn thousands_of_cycles_allocate_nothing() {
     let mut jog = Jog::new(JogConfig::default(), &rig.gate).unwrap();
     let mut cycles = 0usize;
 
-    WATCHING.with(|w| w.set(true));
+    let before = thread_counts();
+    count_this_thread(true);
     for round in 0..4 {
         // Automatic motion: rapid, then cutting (scaling for speed and braking distance).
         rig.cruise(MotionContext::Rapid, xyz(0.05, 0.0, -0.02), 300);
@@ -110,20 +72,16 @@ fn thousands_of_cycles_allocate_nothing() {
         rig.gate.reset().unwrap();
         cycles += 300 + 600 + 200 + 800 + 101;
     }
-    WATCHING.with(|w| w.set(false));
+    count_this_thread(false);
 
-    let n = allocations();
+    let n = thread_counts().since(&before).allocating_calls();
     assert!(cycles > 8000);
     assert_eq!(n, 0, "{n} allocations in {cycles} cycles");
 }
 
 #[test]
 fn the_counter_sees_an_allocation() {
-    WATCHING.with(|w| w.set(true));
-    let before = allocations();
-    let v: Vec<u8> = Vec::with_capacity(std::hint::black_box(16));
-    let after = allocations();
-    WATCHING.with(|w| w.set(false));
+    let (v, c) = counted(|| Vec::<u8>::with_capacity(std::hint::black_box(16)));
     drop(v);
-    assert!(after > before, "the test can fail");
+    assert_eq!(c.allocating_calls(), 1, "the test can fail");
 }

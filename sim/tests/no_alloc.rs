@@ -1,11 +1,9 @@
 //! The simulated world's per-step path (servo step, burr sweep through bone with its height
-//! maps, force sensor sample, arm backend read) allocates nothing: a counting global allocator
-//! proves it. Also: a seeded run is reproducible.
+//! maps, force sensor sample, arm backend read) allocates nothing: the counting global allocator
+//! (`alloc_count`, this thread) proves it. Also: a seeded run is reproducible.
 #![allow(clippy::unwrap_used)] // a test or bench: a failed unwrap is a failed run
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
+use alloc_count::{CountingAllocator, count_this_thread, thread_counts};
 use controller::hw::{ForceSensor, RobotBackend};
 use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector3};
 use safety::types::ToolKinematics;
@@ -16,36 +14,12 @@ use sim::cutting::{
 };
 use sim::ft::{FtParams, SimForceSensor};
 
-thread_local! {
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-struct Counting;
-
-// SAFETY: forwards to the system allocator unchanged; the counter is a thread-local `Cell`
-// without a destructor, so touching it cannot allocate or recurse.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as ours.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as ours.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
+/// This thread's allocations so far (while it counts).
 fn allocations() -> u64 {
-    ALLOCS.with(Cell::get)
+    thread_counts().allocating_calls()
 }
 
 /// q[0..3] are the burr's x, y, z in the robot frame.
@@ -172,6 +146,7 @@ fn run(steps: u64, seed: u64, count_from: u64) -> (Vec<f64>, u64) {
 
 #[test]
 fn the_per_step_path_does_not_allocate() {
+    count_this_thread(true);
     let (_, allocs) = run(3000, 1, 2);
     assert_eq!(allocs, 0);
     // The arm backend's read path too (drives off: the servo and world still step).

@@ -1,17 +1,16 @@
-//! The serial drivers allocate nothing per call: a counting global allocator counts every
-//! allocation made on the test's thread while it plays the loop — thousands of `read`s of
-//! both links against the simulated devices, with corrupted frames, a shifted stream, a tare,
+//! The serial drivers allocate nothing per call: the counting global allocator (`alloc_count`)
+//! counts every allocation made on the test's thread while it plays the loop — thousands of
+//! `read`s of both links against the simulated devices, with corrupted frames, a shifted stream, a tare,
 //! the safety gate's commands through `ServoLink::command`, and the error paths (timeouts,
 //! hang-up). The devices' own threads allocate freely and are not counted.
 
 // Test code: a failed unwrap or expect is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::{Mutex, MutexGuard, PoisonError};
 use std::time::Duration;
 
+use alloc_count::{CountingAllocator, counted};
 use controller::hw::{ForceSensor, RobotBackend, Wrench};
 use controller::rt::clock::monotonic_ns;
 use controller::serial::{AtiConfig, AtiSensor, Calibration, SerialError, ServoConfig, ServoLink};
@@ -22,57 +21,13 @@ use sim::peers::{
 
 mod peers_gate;
 
-struct Counting;
-
-thread_local! {
-    /// Whether this thread counts, and its count (each test thread has its own).
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count() {
-    if ARMED.try_with(Cell::get).unwrap_or(false) {
-        let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
-    }
-}
-
-// SAFETY: every call is forwarded unchanged to the system allocator; counting touches only
-// const-initialised thread-locals without destructors, which do not allocate.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: forwarded with the caller's layout, which the caller guarantees valid.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: as for `alloc`.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        // SAFETY: `ptr` came from this allocator (hence from `System`) with `layout`.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from this allocator (hence from `System`) with `layout`.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 /// Counts the allocations `f` makes on this thread.
 fn allocations_in<T>(f: impl FnOnce() -> T) -> (T, u64) {
-    let before = ALLOCATIONS.with(Cell::get);
-    ARMED.with(|a| a.set(true));
-    let out = f();
-    ARMED.with(|a| a.set(false));
-    (out, ALLOCATIONS.with(Cell::get) - before)
+    let (out, c) = counted(f);
+    (out, c.allocating_calls())
 }
 
 /// One test at a time: the device threads keep wall-clock time and share two cores.
