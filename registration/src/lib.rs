@@ -40,6 +40,7 @@ pub mod protocol;
 pub mod report;
 pub mod reregister;
 pub mod restarts;
+pub mod stats;
 pub mod surface;
 pub mod synthetic;
 pub mod verdict;

@@ -21,7 +21,7 @@ use std::path::Path;
 
 pub use atomic::{write_atomic, write_atomic_with};
 pub use ply::{PlyEncoding, write_ply};
-pub use points::write_points_csv;
+pub use points::{write_points_csv, write_points_csv_mm};
 
 /// Millimetres per metre: the one conversion at the file boundary.
 pub const MM_PER_M: f64 = 1000.0;

@@ -182,15 +182,31 @@ fn parse_xyz(path: &Path, bytes: &[u8]) -> Result<Vec<Point3<f64>>, Error> {
     Ok(out)
 }
 
-/// Writes points (metres in, millimetres out) as `x,y,z` CSV with a header.
+/// Writes points (metres in, millimetres out, six decimals: 1 nm) as `x,y,z` CSV with a
+/// header, atomically: what `tka-register` and its synthetic and digitized cases read.
 pub fn write_points_csv(path: &Path, points: &[Point3<f64>]) -> Result<(), Error> {
+    write_points_csv_mm(path, points, 6).map_err(|e| Error::io(path, e))
+}
+
+/// The workspace's one point-list CSV writer: `x,y,z` with a header, then one point a line in
+/// millimetres (metres in) with `decimals` places, written atomically
+/// ([`super::write_atomic_with`]). The bare I/O error, so that each crate's caller wraps it
+/// with the path in its own error type.
+pub fn write_points_csv_mm<'p>(
+    path: &Path,
+    points: impl IntoIterator<Item = &'p Point3<f64>>,
+    decimals: usize,
+) -> std::io::Result<()> {
     super::write_atomic_with(path, |f| {
         writeln!(f, "x,y,z")?;
         for p in points {
             let mm = p.coords * super::MM_PER_M;
-            writeln!(f, "{:.6},{:.6},{:.6}", mm.x, mm.y, mm.z)?;
+            writeln!(
+                f,
+                "{:.*},{:.*},{:.*}",
+                decimals, mm.x, decimals, mm.y, decimals, mm.z
+            )?;
         }
         Ok(())
     })
-    .map_err(|e| Error::io(path, e))
 }

@@ -301,3 +301,34 @@ fn a_reader_never_sees_half_a_rewritten_points_file() {
     assert_eq!(names, ["data.csv"]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The one point-list writer: its bytes (the header, millimetres, the decimals asked for) are
+/// what the three writers it replaced wrote, and what it writes reads back.
+#[test]
+fn the_points_writer_writes_millimetres_with_the_decimals_asked_for() {
+    let dir = std::env::temp_dir().join(format!("tka-io-csv-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let points = [
+        Point3::new(0.0123456789, -0.5, 1e-9),
+        Point3::new(0.6, 0.000_05, -0.25),
+    ];
+    let six = dir.join("six.csv");
+    write_points_csv(&six, &points).unwrap();
+    assert_eq!(
+        std::fs::read_to_string(&six).unwrap(),
+        "x,y,z\n12.345679,-500.000000,0.000001\n600.000000,0.050000,-250.000000\n"
+    );
+    let four = dir.join("four.csv");
+    super::write_points_csv_mm(&four, points.iter(), 4).unwrap();
+    assert_eq!(
+        std::fs::read_to_string(&four).unwrap(),
+        "x,y,z\n12.3457,-500.0000,0.0000\n600.0000,0.0500,-250.0000\n"
+    );
+    let back = read_points(&four).unwrap();
+    assert!(
+        (back[0] - Point3::new(0.0123457, -0.5, 0.0)).norm() < 1e-12,
+        "{back:?}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
+use registration::stats::percentile;
 use serde::Serialize;
 
 use super::cases::{CASES_FORMAT, CaseSet};
@@ -93,14 +94,6 @@ fn rows<'a>(set: &CaseSet, outcomes: &'a [Outcome]) -> Vec<Row<'a>> {
             })
         })
         .collect()
-}
-
-fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
 fn rate(rows: &[&Row<'_>]) -> f64 {

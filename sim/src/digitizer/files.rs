@@ -117,18 +117,12 @@ struct Truth<'a> {
     digitizer: Digitizer,
 }
 
+/// `x,y,z` millimetres with six decimals, as `tka-register synthetic` writes them.
 fn write_csv<'p>(
     path: &Path,
     points: impl Iterator<Item = &'p Point3<f64>>,
 ) -> Result<(), BoneError> {
-    registration::io::write_atomic_with(path, |out| {
-        writeln!(out, "x,y,z")?;
-        for p in points {
-            writeln!(out, "{:.6},{:.6},{:.6}", p.x * MM, p.y * MM, p.z * MM)?;
-        }
-        Ok(())
-    })
-    .map_err(|e| BoneError::io(path, e))
+    registration::io::write_points_csv_mm(path, points, 6).map_err(|e| BoneError::io(path, e))
 }
 
 /// Writes `dir/data.csv` (the points, robot frame), `dir/data_landmarks.csv` (the touched

@@ -3,6 +3,7 @@
 //! the distribution of the registration and plane errors, with how well the registration's
 //! predicted target registration error matched the actual one.
 
+use registration::stats::median;
 use serde::Serialize;
 
 use super::surgery::{SurgeryOptions, SurgeryReport, run_surgery};
@@ -13,44 +14,8 @@ pub const TIGHT_MM: f64 = 0.5;
 /// See [`TIGHT_MM`].
 pub const TIGHT_DEG: f64 = 0.5;
 
-/// Summary statistics of one figure over the runs.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
-pub struct Stats {
-    /// Mean.
-    pub mean: f64,
-    /// Standard deviation.
-    pub sd: f64,
-    /// 95th percentile.
-    pub p95: f64,
-    /// Largest.
-    pub max: f64,
-}
-
-impl Stats {
-    /// Statistics of `v` (empty: all zero).
-    pub fn of(v: &[f64]) -> Stats {
-        if v.is_empty() {
-            return Stats {
-                mean: 0.0,
-                sd: 0.0,
-                p95: 0.0,
-                max: 0.0,
-            };
-        }
-        let n = v.len() as f64;
-        let mean = v.iter().sum::<f64>() / n;
-        let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
-        let mut s = v.to_vec();
-        s.sort_by(f64::total_cmp);
-        let k = ((0.95 * n).ceil() as usize).clamp(1, s.len()) - 1;
-        Stats {
-            mean,
-            sd,
-            p95: s[k],
-            max: s[s.len() - 1],
-        }
-    }
-}
+/// Summary statistics of one figure over the runs (`{mean, sd, p95, max}` in campaign.json).
+pub use registration::stats::Stats;
 
 /// One plane over the runs.
 #[derive(Debug, Clone, Serialize)]
@@ -163,14 +128,6 @@ fn pearson(a: &[f64], b: &[f64]) -> f64 {
         sbb += (b[i] - mb).powi(2);
     }
     sab / (saa * sbb).sqrt()
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 /// Aggregates the runs.
@@ -401,16 +358,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn stats_of_a_known_sample() {
+    fn pearson_of_a_line_is_one() {
         let v: Vec<f64> = (1..=20).map(f64::from).collect();
-        let s = Stats::of(&v);
-        assert_eq!(s.mean, 10.5);
-        assert_eq!(s.max, 20.0);
-        assert_eq!(s.p95, 19.0);
-        assert!((s.sd - 5.916_079_783).abs() < 1e-6);
         assert!(
             (pearson(&v, &v.iter().map(|x| 2.0 * x + 1.0).collect::<Vec<_>>()) - 1.0).abs() < 1e-12
         );
-        assert_eq!(median(vec![3.0, 1.0, 2.0]), 2.0);
     }
 }

@@ -271,17 +271,10 @@ pub fn true_pose(
         * Isometry3::from_parts(Translation3::identity(), rot)
 }
 
+/// The surgery's point lists: `x,y,z` millimetres with four decimals (0.1 µm; the surgery's
+/// figures and the golden trace were measured on points written so).
 pub(crate) fn write_points_csv(path: &Path, pts: &[Point3<f64>]) -> Result<(), Error> {
-    let mut text = String::from("x,y,z\n");
-    for p in pts {
-        text.push_str(&format!(
-            "{:.4},{:.4},{:.4}\n",
-            p.x * 1e3,
-            p.y * 1e3,
-            p.z * 1e3
-        ));
-    }
-    registration::io::write_atomic(path, text.as_bytes()).map_err(|e| Error::io(path, e))
+    registration::io::write_points_csv_mm(path, pts, 4).map_err(|e| Error::io(path, e))
 }
 
 /// The registration processes, stopped (SIGTERM) when dropped.
