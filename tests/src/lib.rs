@@ -10,6 +10,7 @@
 //! tests` alone does not build it: [`workspace_exe`] then says how to.
 
 pub mod process;
+pub mod reports;
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;

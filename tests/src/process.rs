@@ -10,7 +10,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use registration::ipc::Isolation;
-use serde_json::Value;
+use serde::de::DeserializeOwned;
 
 /// A child process killed when the test ends, however it ends.
 #[derive(Debug)]
@@ -117,8 +117,9 @@ fn answer(mut c: Command) -> (i32, String) {
     )
 }
 
-/// A JSON file, parsed.
-pub fn json(path: &Path) -> Value {
+/// A JSON file, read into `T` (a typed report, [`crate::reports`]); a missing file or field
+/// fails the test, naming the file.
+pub fn json<T: DeserializeOwned>(path: &Path) -> T {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap()
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }

@@ -11,28 +11,45 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use serde_json::Value;
+use controller::telemetry::LogLine;
 use tests::process::{Running, Scene, json};
+use tests::reports::{RegistrationResult, RunStats};
 
-/// Every non-cycle line of a telemetry log.
-fn events(path: &Path) -> Vec<Value> {
+/// Every line of a telemetry log, typed; a line that does not parse fails the test.
+fn log_lines(path: &Path) -> Vec<LogLine> {
     std::fs::read_to_string(path)
         .unwrap()
         .lines()
-        .map(|l| serde_json::from_str::<Value>(l).unwrap())
-        .filter(|v| v["kind"] != "cycle")
+        .map(|l| serde_json::from_str::<LogLine>(l).unwrap_or_else(|e| panic!("{e}: {l}")))
         .collect()
 }
 
-fn transitions(ev: &[Value]) -> Vec<(String, String, String)> {
+/// Every non-cycle line of a telemetry log.
+fn events(path: &Path) -> Vec<LogLine> {
+    log_lines(path)
+        .into_iter()
+        .filter(|v| !matches!(v, LogLine::Cycle(_)))
+        .collect()
+}
+
+/// (from, to, cause as JSON text) of each transition.
+fn transitions(ev: &[LogLine]) -> Vec<(String, String, String)> {
     ev.iter()
-        .filter(|v| v["kind"] == "transition")
-        .map(|v| {
-            (
-                v["from"].as_str().unwrap().to_string(),
-                v["to"].as_str().unwrap().to_string(),
-                v["cause"].to_string(),
-            )
+        .filter_map(|v| match v {
+            LogLine::Transition {
+                from, to, cause, ..
+            } => Some((from.clone(), to.clone(), cause.to_string())),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The commands refused, as their JSON strings (`start`, `reset`, …).
+fn refused(ev: &[LogLine]) -> Vec<&str> {
+    ev.iter()
+        .filter_map(|v| match v {
+            LogLine::Refused { command, .. } => Some(command.as_str().unwrap()),
+            _ => None,
         })
         .collect()
 }
@@ -44,10 +61,12 @@ fn steps(t: &[(String, String, String)]) -> Vec<(&str, &str)> {
         .collect()
 }
 
-fn notes(ev: &[Value]) -> Vec<String> {
+fn notes(ev: &[LogLine]) -> Vec<String> {
     ev.iter()
-        .filter(|v| v["kind"] == "note")
-        .map(|v| v["what"].as_str().unwrap().to_string())
+        .filter_map(|v| match v {
+            LogLine::Note { what, .. } => Some(what.clone()),
+            _ => None,
+        })
         .collect()
 }
 
@@ -69,14 +88,14 @@ fn a_published_registration_lets_the_controller_process_cut_the_tibia() {
     let err = std::fs::read_to_string(s.file("controller.err")).unwrap_or_default();
     assert!(status.success(), "tka-controller run: {status}\n{err}");
 
-    let stats = json(&s.file("stats.json"));
-    assert_eq!(stats["final_mode"], "done", "{stats}");
-    assert_eq!(stats["end"], "done", "{stats}");
-    assert!(stats["stop_reason"].is_null(), "{stats}");
-    assert_eq!(stats["allocations_after_start"], 0, "{stats}");
-    assert_eq!(stats["telemetry_dropped"], 0, "{stats}");
+    let stats: RunStats = json(&s.file("stats.json"));
+    assert_eq!(stats.final_mode, "done", "{stats:?}");
+    assert_eq!(stats.end, "done", "{stats:?}");
+    assert_eq!(stats.stop_reason, None, "{stats:?}");
+    assert_eq!(stats.allocations_after_start, 0, "{stats:?}");
+    assert_eq!(stats.telemetry_dropped, 0, "{stats:?}");
     // The tibia's plan is some 770 s of motion at 1 kHz.
-    assert!(stats["cycles"].as_u64().unwrap() > 500_000, "{stats}");
+    assert!(stats.cycles > 500_000, "{stats:?}");
 
     let ev = events(&s.file("log.jsonl"));
     let t = transitions(&ev);
@@ -94,8 +113,9 @@ fn a_published_registration_lets_the_controller_process_cut_the_tibia() {
     );
     assert_eq!(t[1].2, "\"registrations_valid\"");
     assert_eq!(t[3].2, "\"job_finished\"");
-    assert_eq!(stats["shutdown"]["cause"], "end_of_run", "{stats}");
-    assert_eq!(stats["shutdown"]["confirmed_off"], true, "{stats}");
+    let sd = stats.shutdown.as_ref().unwrap();
+    assert_eq!(sd.cause, "end_of_run", "{stats:?}");
+    assert!(sd.confirmed_off, "{stats:?}");
     let n = notes(&ev);
     // Boot left the drives off; the unattended operator of --auto-start powered them.
     for want in ["drives_off", "unattended_operator", "drives_powered"] {
@@ -109,11 +129,11 @@ fn a_published_registration_lets_the_controller_process_cut_the_tibia() {
         !n.iter().any(|w| w.starts_with("registration_publisher")),
         "{n:?}"
     );
-    assert_eq!(stats["pauses"].as_array().map_or(0, Vec::len), 0, "{stats}");
+    assert_eq!(stats.pauses.len(), 0, "{stats:?}");
 
     // The registration the controller cut with is the one tka-register wrote.
-    let reg = json(&s.file("register.json"));
-    assert_eq!(reg["valid"], true, "{reg}");
+    let reg: RegistrationResult = json(&s.file("register.json"));
+    assert!(reg.valid, "{reg:?}");
 }
 
 #[test]
@@ -160,11 +180,11 @@ fn an_operator_process_commands_a_running_controller_over_iceoryx2() {
     // A run that went through a protective stop ends with exit code 1 and says which.
     let status = run.wait_for(Duration::from_secs(20));
     assert_eq!(status.code(), Some(1), "tka-controller run: {status}");
-    let stats = json(&s.file("stats.json"));
-    assert_eq!(stats["stop_reason"], "estop", "{stats}");
-    assert_eq!(stats["end"], "quit", "{stats}");
-    assert_eq!(stats["final_mode"], "idle", "{stats}");
-    assert_eq!(stats["allocations_after_start"], 0, "{stats}");
+    let stats: RunStats = json(&s.file("stats.json"));
+    assert_eq!(stats.stop_reason.as_deref(), Some("estop"), "{stats:?}");
+    assert_eq!(stats.end, "quit", "{stats:?}");
+    assert_eq!(stats.final_mode, "idle", "{stats:?}");
+    assert_eq!(stats.allocations_after_start, 0, "{stats:?}");
 
     let ev = events(&s.file("log.jsonl"));
     let t = transitions(&ev);
@@ -180,12 +200,7 @@ fn an_operator_process_commands_a_running_controller_over_iceoryx2() {
         "{t:?}"
     );
     assert!(t[1].2.contains("estop"), "{:?}", t[1]);
-    let refused: Vec<&str> = ev
-        .iter()
-        .filter(|v| v["kind"] == "refused")
-        .map(|v| v["command"].as_str().unwrap())
-        .collect();
-    assert_eq!(refused, ["start", "reset"]);
+    assert_eq!(refused(&ev), ["start", "reset"]);
 }
 
 /// `tka-register register` on the bundled tibia case, publishing, with `extra` arguments.
@@ -267,10 +282,12 @@ fn terminate(p: &mut Running) {
 }
 
 /// The values of the notes `what`.
-fn note_values(ev: &[Value], what: &str) -> Vec<f64> {
+fn note_values(ev: &[LogLine], what: &str) -> Vec<f64> {
     ev.iter()
-        .filter(|v| v["kind"] == "note" && v["what"] == what)
-        .map(|v| v["value"].as_f64().unwrap())
+        .filter_map(|v| match v {
+            LogLine::Note { what: w, value, .. } if w == what => Some(*value),
+            _ => None,
+        })
         .collect()
 }
 
@@ -343,10 +360,10 @@ fn a_second_registration_process_publishing_3_mm_off_pauses_replans_and_waits_fo
     let err = std::fs::read_to_string(s.file("controller.err")).unwrap_or_default();
     assert!(status.success(), "tka-controller run: {status}\n{err}");
 
-    let stats = json(&s.file("stats.json"));
-    assert_eq!(stats["final_mode"], "done", "{stats}");
-    assert!(stats["stop_reason"].is_null(), "{stats}");
-    assert_eq!(stats["allocations_after_start"], 0, "{stats}");
+    let stats: RunStats = json(&s.file("stats.json"));
+    assert_eq!(stats.final_mode, "done", "{stats:?}");
+    assert_eq!(stats.stop_reason, None, "{stats:?}");
+    assert_eq!(stats.allocations_after_start, 0, "{stats:?}");
     let ev = events(&s.file("log.jsonl"));
     let (a, b) = (first_id as f64, second_id as f64);
     assert_eq!(note_values(&ev, "registration_received"), [a, b]);
@@ -365,11 +382,7 @@ fn a_second_registration_process_publishing_3_mm_off_pauses_replans_and_waits_fo
         n.iter().any(|w| w == "registration_publisher_back"),
         "{n:?}"
     );
-    let refused: Vec<&str> = ev
-        .iter()
-        .filter(|v| v["kind"] == "refused")
-        .map(|v| v["command"].as_str().unwrap())
-        .collect();
+    let refused = refused(&ev);
     assert!(refused.contains(&"resume"), "{refused:?}");
     let t = transitions(&ev);
     let st = steps(&t);
@@ -417,15 +430,17 @@ fn a_second_registration_process_publishing_the_same_registration_resumes_withou
     let t = transitions(&ev);
     let back = ev
         .iter()
-        .find(|v| v["what"] == "registration_publisher_back")
-        .map(|v| v["t_s"].as_f64().unwrap())
+        .find_map(|v| match v {
+            LogLine::Note { what, t_s, .. } if what == "registration_publisher_back" => Some(*t_s),
+            _ => None,
+        })
         .unwrap();
     let resumed = ev.iter().any(|v| {
-        v["kind"] == "transition"
-            && v["from"] == "paused"
-            && v["to"] == "executing"
-            && v["cause"] == serde_json::json!({ "operator": "resume" })
-            && v["t_s"].as_f64().unwrap() >= back
+        matches!(v, LogLine::Transition { t_s, from, to, cause }
+            if from == "paused"
+                && to == "executing"
+                && *cause == serde_json::json!({ "operator": "resume" })
+                && *t_s >= back)
     });
     assert!(resumed, "{t:?}");
 }
@@ -470,8 +485,12 @@ fn a_registration_of_another_model_file_is_refused() {
     let ev = events(&s.file("log.jsonl"));
     let rejected: Vec<&str> = ev
         .iter()
-        .filter(|v| v["kind"] == "note" && v["what"] == "registration_rejected")
-        .map(|v| v["detail"].as_str().unwrap())
+        .filter_map(|v| match v {
+            LogLine::Note { what, detail, .. } if what == "registration_rejected" => {
+                Some(detail.as_str())
+            }
+            _ => None,
+        })
         .collect();
     assert_eq!(rejected, ["registration_wrong_model"], "{ev:?}");
     let n = notes(&ev);
@@ -516,21 +535,18 @@ fn sigterm_mid_job_stops_the_arm_and_powers_it_off_before_the_process_exits() {
     assert!(status.success(), "tka-controller run: {status}\n{err}");
     assert!(err.contains("shutdown (sigterm) in executing"), "{err}");
 
-    let stats = json(&s.file("stats.json"));
-    assert_eq!(stats["end"], "quit", "{stats}");
-    assert_eq!(stats["final_mode"], "executing", "{stats}");
-    assert!(stats["stop_reason"].is_null(), "{stats}");
-    assert_eq!(stats["allocations_after_start"], 0, "{stats}");
-    let sd = &stats["shutdown"];
-    assert_eq!(sd["cause"], "sigterm", "{stats}");
-    assert_eq!(sd["requested_in"], "executing", "{stats}");
-    assert!(
-        sd["joint_speed_rad_s"].as_f64().unwrap() > 1e-3,
-        "moving: {stats}"
-    );
-    assert_eq!(sd["confirmed_off"], true, "{stats}");
-    let off_ms = sd["drives_off_ms"].as_f64().unwrap();
-    assert!(off_ms > 1.0 && off_ms <= 600.0, "{stats}");
+    let stats: RunStats = json(&s.file("stats.json"));
+    assert_eq!(stats.end, "quit", "{stats:?}");
+    assert_eq!(stats.final_mode, "executing", "{stats:?}");
+    assert_eq!(stats.stop_reason, None, "{stats:?}");
+    assert_eq!(stats.allocations_after_start, 0, "{stats:?}");
+    let sd = stats.shutdown.as_ref().unwrap();
+    assert_eq!(sd.cause, "sigterm", "{stats:?}");
+    assert_eq!(sd.requested_in, "executing", "{stats:?}");
+    assert!(sd.joint_speed_rad_s > 1e-3, "moving: {stats:?}");
+    assert!(sd.confirmed_off, "{stats:?}");
+    let off_ms = sd.drives_off_ms.unwrap();
+    assert!(off_ms > 1.0 && off_ms <= 600.0, "{stats:?}");
 
     // The log says the same: the transition, the stop at rest with the drives off, last.
     let ev = events(&log);
@@ -545,11 +561,12 @@ fn sigterm_mid_job_stops_the_arm_and_powers_it_off_before_the_process_exits() {
         notes(&ev).iter().any(|w| w == "shutdown_complete"),
         "{ev:?}"
     );
-    let text = std::fs::read_to_string(&log).unwrap();
-    let cycles: Vec<Value> = text
-        .lines()
-        .map(|l| serde_json::from_str::<Value>(l).unwrap())
-        .filter(|v| v["kind"] == "cycle" && v["mode"] == "shutting_down")
+    let cycles: Vec<_> = log_lines(&log)
+        .into_iter()
+        .filter_map(|v| match v {
+            LogLine::Cycle(c) if c.mode == "shutting_down" => Some(c),
+            _ => None,
+        })
         .collect();
     assert!(
         cycles.len() > 5,
@@ -559,11 +576,11 @@ fn sigterm_mid_job_stops_the_arm_and_powers_it_off_before_the_process_exits() {
     assert!(
         cycles
             .iter()
-            .all(|c| c["gate"] == "stop_cat1" && c["reason"] == "shutdown")
+            .all(|c| c.gate == "stop_cat1" && c.reason == "shutdown")
     );
     let last = cycles.last().unwrap();
     // At rest: the last released setpoint is where the arm stands.
-    assert_eq!(last["q_cmd_rad"], last["q_meas_rad"], "{last}");
+    assert_eq!(last.q_cmd_rad, last.q_meas_rad, "{last:?}");
 }
 
 #[test]

@@ -19,8 +19,11 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use serde_json::Value;
+use controller::telemetry::LogLine;
+use sim::run::cut::PlaneLine;
+use sim::run::devices::{DevicesInfo, DevicesReport};
 use tests::process::{Running, Scene, json};
+use tests::reports::{CutReport, RunStats};
 
 const PLAN: &str = "data/plans/tibia_short.toml";
 
@@ -51,21 +54,22 @@ fn transitions(path: &Path) -> Vec<(f64, String, String, String)> {
         .unwrap_or_default()
         .lines()
         .filter(|l| l.contains("\"kind\":\"transition\""))
-        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
-        .map(|v| {
-            (
-                v["t_s"].as_f64().unwrap(),
-                v["from"].as_str().unwrap().to_string(),
-                v["to"].as_str().unwrap().to_string(),
-                v["cause"].to_string(),
-            )
+        .filter_map(LogLine::parse)
+        .filter_map(|v| match v {
+            LogLine::Transition {
+                t_s,
+                from,
+                to,
+                cause,
+            } => Some((t_s, from, to, cause.to_string())),
+            _ => None,
         })
         .collect()
 }
 
-fn f(v: &Value, k: &str) -> f64 {
-    v[k].as_f64()
-        .unwrap_or_else(|| panic!("no number {k} in {v}"))
+/// A plane's figure that must be there (`None` only for a plane that was not measured).
+fn f(v: Option<f64>, k: &str, plane: &PlaneLine) -> f64 {
+    v.unwrap_or_else(|| panic!("no number {k} in {plane:?}"))
 }
 
 #[test]
@@ -93,11 +97,8 @@ fn the_production_controller_cuts_the_tibia_over_the_serial_links_as_the_simulat
         assert!(t0.elapsed() < Duration::from_secs(60), "no devices.json");
         std::thread::sleep(Duration::from_millis(50));
     }
-    let info = json(&s.file("devices/devices.json"));
-    let (ft, robot) = (
-        info["ft_port"].as_str().unwrap().to_string(),
-        info["robot_port"].as_str().unwrap().to_string(),
-    );
+    let info: DevicesInfo = json(&s.file("devices/devices.json"));
+    let (ft, robot) = (info.ft_port, info.robot_port);
 
     let case = tests::repo_root().join("data/cases/tibia");
     let mut register = s.command("tka-register", "register");
@@ -174,7 +175,7 @@ fn the_production_controller_cuts_the_tibia_over_the_serial_links_as_the_simulat
         std::thread::sleep(Duration::from_millis(200));
     };
     let err = std::fs::read_to_string(s.file("controller.err")).unwrap_or_default();
-    let stats = json(&s.file("stats.json"));
+    let stats: RunStats = json(&s.file("stats.json"));
     // Every stop on the way must be one that a starved thread explains: a link's or the
     // servo's watchdog, a stale measurement or input, a late cycle. Anything else — a limit,
     // a force, the constraint — is a failure of the cut, not of the machine's load.
@@ -183,7 +184,7 @@ fn the_production_controller_cuts_the_tibia_over_the_serial_links_as_the_simulat
         .filter(|x| x.2 == "protective_stop" || x.2 == "fault")
         .map(|x| x.3)
         .collect();
-    let overran = stats["overruns"].as_u64().unwrap_or(0) > 0;
+    let overran = stats.overruns > 0;
     for cause in &stops {
         let starved = overran && STARVED_STOPS.iter().any(|c| cause.contains(c));
         assert!(
@@ -196,9 +197,12 @@ fn the_production_controller_cuts_the_tibia_over_the_serial_links_as_the_simulat
         status.success() || (status.code() == Some(1) && !recoveries.is_empty()),
         "tka-controller run: {status}, recoveries {recoveries:?}\n{err}"
     );
-    assert_eq!(stats["final_mode"], "done", "{stats}");
-    assert_eq!(stats["allocations_after_start"], 0, "{stats}");
-    assert_eq!(stats["shutdown"]["confirmed_off"], true, "{stats}");
+    assert_eq!(stats.final_mode, "done", "{stats:?}");
+    assert_eq!(stats.allocations_after_start, 0, "{stats:?}");
+    assert!(
+        stats.shutdown.as_ref().is_some_and(|s| s.confirmed_off),
+        "{stats:?}"
+    );
 
     // Ctrl-C to the devices: they measure the cut.
     assert_eq!(s.inject("enable release").0, 0);
@@ -208,7 +212,7 @@ fn the_production_controller_cuts_the_tibia_over_the_serial_links_as_the_simulat
     let st = devices.wait_for(Duration::from_secs(60));
     let out = std::fs::read_to_string(s.file("devices.out")).unwrap_or_default();
     assert!(st.success(), "tka-sim devices: {st}\n{out}");
-    let serial = json(&s.file("devices/report.json"));
+    let serial: DevicesReport = json(&s.file("devices/report.json"));
 
     // The same plan and registration on the simulated backend, on simulated time.
     let cut = Command::new(tests::workspace_exe("tka-sim").unwrap())
@@ -232,33 +236,40 @@ fn the_production_controller_cuts_the_tibia_over_the_serial_links_as_the_simulat
         "{}",
         String::from_utf8_lossy(&cut.stderr)
     );
-    let sim = json(&s.file("cut/report.json"));
+    let sim: CutReport = json(&s.file("cut/report.json"));
 
-    let (a, b) = (&serial["planes"][0], &sim["planes"][0]);
-    let report = format!("serial {a}\nsim {b}\nrecoveries {recoveries:?}\ndevices:\n{out}");
+    let (a, b) = (&serial.planes[0], &sim.planes[0]);
+    let report = format!("serial {a:?}\nsim {b:?}\nrecoveries {recoveries:?}\ndevices:\n{out}");
+    let pos = |p: &PlaneLine| f(p.eval.position_error_mm, "position_error_mm", p);
+    let ori = |p: &PlaneLine| f(p.eval.orientation_error_deg, "orientation_error_deg", p);
+    let flat = |p: &PlaneLine| f(p.eval.flatness_mm, "flatness_mm", p);
+    let over = |p: &PlaneLine| p.eval.max_overcut_mm;
+    let uncut = |p: &PlaneLine| f(p.eval.uncut_fraction, "uncut_fraction", p);
     // The plane over the serial links: within the domain's 1 mm / 1°, and not overcut.
-    assert!(f(a, "position_error_mm") < 1.0, "{report}");
-    assert!(f(a, "orientation_error_deg") < 1.0, "{report}");
-    assert!(f(a, "max_overcut_mm") < 0.2, "{report}");
+    assert!(pos(a) < 1.0, "{report}");
+    assert!(ori(a) < 1.0, "{report}");
+    assert!(over(a) < 0.2, "{report}");
     // Bone was cut: the same share of the plane as on the simulated backend.
-    assert!(f(a, "uncut_fraction") < 0.7, "{report}");
+    assert!(uncut(a) < 0.7, "{report}");
     // The same trajectory through the same servo model: the cuts agree to a tenth of a
     // millimetre and degree. What differs is timing only — real time with late wake-ups and
     // a 1 ms servo state period against simulated time, and the stops a stall caused.
-    for (k, tol) in [
-        ("position_error_mm", 0.1),
-        ("orientation_error_deg", 0.1),
-        ("flatness_mm", 0.1),
-        ("max_overcut_mm", 0.1),
-        ("uncut_fraction", 0.05),
-    ] {
+    type Figure<'a> = (&'a str, &'a dyn Fn(&PlaneLine) -> f64, f64);
+    let figures: [Figure<'_>; 5] = [
+        ("position_error_mm", &pos, 0.1),
+        ("orientation_error_deg", &ori, 0.1),
+        ("flatness_mm", &flat, 0.1),
+        ("max_overcut_mm", &over, 0.1),
+        ("uncut_fraction", &uncut, 0.05),
+    ];
+    for (k, get, tol) in figures {
         assert!(
-            (f(a, k) - f(b, k)).abs() <= tol,
+            (get(a) - get(b)).abs() <= tol,
             "{k} differs by more than {tol}: {report}"
         );
     }
-    let removed = serial["removed_mm3"][0][1].as_f64().unwrap();
-    let outside = serial["removed_outside_mm3"][0][1].as_f64().unwrap();
+    let removed = serial.removed_mm3[0].1;
+    let outside = serial.removed_outside_mm3[0].1;
     // About 180 mm³ of bone (two 2.4 mm layers over the patch the burr reaches).
     assert!(removed > 100.0, "{removed} mm³: {report}");
     assert!(outside < 0.02 * removed, "{report}");
@@ -267,7 +278,7 @@ fn the_production_controller_cuts_the_tibia_over_the_serial_links_as_the_simulat
     let t = transitions(&s.file("log.jsonl"));
     let start = t.iter().find(|x| x.2 == "executing").unwrap().0;
     let end = t.iter().find(|x| x.2 == "done").unwrap().0;
-    let sim_s = f(&sim, "simulated_s");
+    let sim_s = sim.simulated_s;
     assert!(
         end - start > 0.9 * sim_s,
         "{} s against {sim_s} s: {report}",
@@ -281,20 +292,20 @@ fn the_production_controller_cuts_the_tibia_over_the_serial_links_as_the_simulat
         );
     }
     // Every setpoint reached the servo controller intact, and it never tripped its watchdog.
-    let servo = &serial["servo"];
-    assert!(servo["setpoints"].as_u64().unwrap() > 25_000, "{servo}");
-    assert_eq!(servo["rx_errors"], 0, "{servo}");
+    let servo = serial.servo.as_ref().unwrap();
+    assert!(servo.setpoints > 25_000, "{servo:?}");
+    assert_eq!(servo.rx_errors, 0, "{servo:?}");
     if recoveries.is_empty() {
-        assert_eq!(servo["watchdog_trips"], 0, "{servo}");
+        assert_eq!(servo.watchdog_trips, 0, "{servo:?}");
     }
     eprintln!(
         "serial: {:.3} mm {:.3}° flat {:.3}; sim: {:.3} mm {:.3}° flat {:.3}; motion {:.1} s (sim {:.1} s); recoveries {:?}",
-        f(a, "position_error_mm"),
-        f(a, "orientation_error_deg"),
-        f(a, "flatness_mm"),
-        f(b, "position_error_mm"),
-        f(b, "orientation_error_deg"),
-        f(b, "flatness_mm"),
+        pos(a),
+        ori(a),
+        flat(a),
+        pos(b),
+        ori(b),
+        flat(b),
         end - start,
         sim_s,
         recoveries

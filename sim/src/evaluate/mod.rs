@@ -14,7 +14,7 @@ pub mod view;
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Point3, Vector3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::cutting::dexel::{BONE, INSIDE};
 use crate::cutting::{CutPlane, DexelMap, VoxelBone};
@@ -102,7 +102,7 @@ impl Default for EvalParams {
 }
 
 /// The evaluation of one planned plane. JSON field names are a public contract.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlaneReport {
     /// The bone's name.
     pub bone: String,

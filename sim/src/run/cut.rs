@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use nalgebra::Isometry3;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use controller::rt::{LatenessTrace, TraceClock};
 
@@ -38,7 +38,7 @@ pub struct CutOptions {
 /// One plane's line in report.json (a public contract: `bone`, `name`,
 /// `position_error_mm`, `orientation_error_deg`, `flatness_mm`, `max_overcut_mm`,
 /// `uncut_fraction`), with its cutting time and the extra figures of the evaluation.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PlaneLine {
     /// The evaluation.
     #[serde(flatten)]

@@ -30,7 +30,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use registration::ipc::Isolation;
 use registration::wire::Bone;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::cut::PlaneLine;
 use super::job::PlaneClock;
@@ -545,6 +545,34 @@ fn declared_model_error_mm(world: &crate::realism::WorldErrors) -> Option<(f64, 
     })
 }
 
+/// The fields of a `tka-register` RESULT.json ([`registration::report::ResultReport`]) the
+/// surgery's report takes; serde ignores the rest. A missing field or `null` (how a
+/// non-finite number is written) reads as absent, as it did when these were looked up by path.
+#[derive(Debug, Default, Deserialize)]
+struct ResultFields {
+    rms_mm: Option<f64>,
+    #[serde(default)]
+    outliers: Vec<usize>,
+    #[serde(default)]
+    diagnostics: DiagnosticsFields,
+}
+
+/// RESULT.json's `"diagnostics"` ([`registration::report::DiagnosticsReport`]), the part read.
+#[derive(Debug, Default, Deserialize)]
+struct DiagnosticsFields {
+    weakest_constraint: Option<f64>,
+    #[serde(default)]
+    weakest_direction: String,
+    #[serde(default)]
+    predicted_tre_mm: TreFields,
+}
+
+/// `"predicted_tre_mm"` ([`registration::report::TreReport`]), the part read.
+#[derive(Debug, Default, Deserialize)]
+struct TreFields {
+    max: Option<f64>,
+}
+
 /// Scores a registration result against the truth.
 fn score(
     bone: Bone,
@@ -556,7 +584,7 @@ fn score(
     default_pose: &Isometry3<f64>,
 ) -> Result<RegistrationLine, Error> {
     let text = std::fs::read_to_string(result).map_err(|e| Error::io(result, e))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
+    let v: ResultFields = serde_json::from_str(&text)
         .map_err(|e| Error::Setup(format!("{}: {e}", result.display())))?;
     let stored =
         registration::report::read_result(result).map_err(|e| Error::Setup(e.to_string()))?;
@@ -585,20 +613,15 @@ fn score(
             e.translation.y * 1e3,
             e.translation.z * 1e3,
         ],
-        predicted_tre_mm: v["diagnostics"]["predicted_tre_mm"]["max"].as_f64(),
+        predicted_tre_mm: v.diagnostics.predicted_tre_mm.max,
         actual_tre_mm: tre.iter().fold(0.0, |a: f64, b| a.max(*b)) * 1e3,
         actual_tre_truth_mm: tre_hidden.iter().fold(0.0, |a: f64, b| a.max(*b)) * 1e3,
         angle_truth_deg: deg(e_hidden.angle),
         translation_truth_mm: e_hidden.position_error() * 1e3,
-        rms_mm: v["rms_mm"].as_f64().unwrap_or(f64::NAN),
-        outliers_removed: v["outliers"].as_array().map_or(0, Vec::len),
-        weakest_constraint: v["diagnostics"]["weakest_constraint"]
-            .as_f64()
-            .unwrap_or(f64::NAN),
-        weakest_direction: v["diagnostics"]["weakest_direction"]
-            .as_str()
-            .unwrap_or("")
-            .to_string(),
+        rms_mm: v.rms_mm.unwrap_or(f64::NAN),
+        outliers_removed: v.outliers.len(),
+        weakest_constraint: v.diagnostics.weakest_constraint.unwrap_or(f64::NAN),
+        weakest_direction: v.diagnostics.weakest_direction,
         true_pose_rotation_deg: deg(pose_diff.rotation.angle()),
         true_pose_offset_mm: (truth.translation.vector - default_pose.translation.vector).norm()
             * 1e3,

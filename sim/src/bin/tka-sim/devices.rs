@@ -10,7 +10,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use sim::run::HardwareParams;
-use sim::run::devices::{DevicesOptions, control, run_devices};
+use sim::run::devices::{DevicesInfo, DevicesOptions, control, run_devices};
 
 /// Options of `tka-sim devices`.
 #[derive(Debug, clap::Args)]
@@ -131,18 +131,9 @@ pub struct InjectArgs {
 pub fn inject(a: &InjectArgs) -> ExitCode {
     let socket = match std::fs::read_to_string(&a.devices)
         .map_err(|e| e.to_string())
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).map_err(|e| e.to_string()))
+        .and_then(|t| serde_json::from_str::<DevicesInfo>(&t).map_err(|e| e.to_string()))
     {
-        Ok(v) => match v["control"].as_str() {
-            Some(s) => PathBuf::from(s),
-            None => {
-                eprintln!(
-                    "tka-sim inject: {}: no field `control`",
-                    a.devices.display()
-                );
-                return ExitCode::from(2);
-            }
-        },
+        Ok(info) => info.control,
         Err(e) => {
             eprintln!("tka-sim inject: {}: {e}", a.devices.display());
             return ExitCode::from(2);

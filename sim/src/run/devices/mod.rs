@@ -25,7 +25,7 @@ use controller::kinematics::Puma560;
 use controller::serial::serialport::TTYPort;
 use controller::serial::{AtiConfig, ServoConfig};
 use nalgebra::Isometry3;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use self::command::{DeviceCommand, ScriptLine, When};
 use self::physics::{FeltWrench, PhysicalJoints, Physics, SharedPhysics};
@@ -60,7 +60,7 @@ pub struct DevicesOptions {
 }
 
 /// devices.json: what scripts need to talk to the devices.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct DevicesInfo {
     /// The F/T sensor's port (`--ft-port`).
     pub ft_port: String,
@@ -77,7 +77,7 @@ pub struct DevicesInfo {
 }
 
 /// The servo controller's counters at the end.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 pub struct ServoCounters {
     /// Valid setpoints accepted.
     pub setpoints: u64,
@@ -96,7 +96,7 @@ pub struct ServoCounters {
 }
 
 /// The F/T controller's counters at the end.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 pub struct FtCounters {
     /// Records streamed.
     pub records: u64,
@@ -107,7 +107,7 @@ pub struct FtCounters {
 }
 
 /// One command the devices carried out.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Injected {
     /// Seconds since the devices started.
     pub t_s: f64,
@@ -119,7 +119,7 @@ pub struct Injected {
 
 /// report.json of `tka-sim devices`: `planes` as in `tka-sim cut` (public contract), with the
 /// devices' figures; the controller's own (cycles, mode, stop) are in its STATS.json.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct DevicesReport {
     /// Per plane, in the plans' order; `time_s` is the cutting time nearest that plane.
     pub planes: Vec<PlaneLine>,
