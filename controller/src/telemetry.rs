@@ -281,30 +281,38 @@ pub enum LogLine {
     Other,
 }
 
-/// A [`CycleRecord`] read back (the fields readers use).
+/// A [`CycleRecord`] read back (the fields readers use). A non-finite number (written as
+/// `null`: a sensor fault's NaN) reads back as NaN.
 #[derive(Debug, Clone, PartialEq, serde::Deserialize)]
 pub struct CycleLine {
     /// Cycle index.
     pub cycle: u64,
     /// Loop time, s.
+    #[serde(deserialize_with = "nan_if_null")]
     pub t_s: f64,
     /// Mode.
     pub mode: String,
     /// Joint setpoint released by the gate, rad.
+    #[serde(deserialize_with = "nan_if_null_in")]
     pub q_cmd_rad: [f64; 6],
     /// Measured joints, rad.
+    #[serde(deserialize_with = "nan_if_null_in")]
     pub q_meas_rad: [f64; 6],
     /// Tool-centre point of the released setpoint in the robot frame, m.
+    #[serde(deserialize_with = "nan_if_null_in")]
     pub tcp_robot_m: [f64; 3],
     /// Measured force in the sensor frame, N.
+    #[serde(deserialize_with = "nan_if_null_in")]
     pub force_n: [f64; 3],
     /// Gate outcome code.
     pub gate: String,
     /// First reason of a non-pass outcome (`""` on pass).
     pub reason: String,
     /// Wake-up lateness, µs.
+    #[serde(deserialize_with = "nan_if_null")]
     pub lateness_us: f64,
     /// Compute time of the previous cycle, µs.
+    #[serde(deserialize_with = "nan_if_null")]
     pub compute_us: f64,
 }
 
@@ -338,6 +346,15 @@ impl LogLine {
 
 fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(<Option<f64> as serde::Deserialize>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+fn nan_if_null_in<'de, D, const N: usize>(d: D) -> Result<[f64; N], D::Error>
+where
+    D: serde::Deserializer<'de>,
+    [Option<f64>; N]: serde::Deserialize<'de>,
+{
+    let a = <[Option<f64>; N] as serde::Deserialize>::deserialize(d)?;
+    Ok(a.map(|x| x.unwrap_or(f64::NAN)))
 }
 
 /// What the logger counted.
@@ -598,9 +615,14 @@ mod tests {
     /// as `null`) and an unknown kind.
     #[test]
     fn records_read_back_typed() {
-        let line = serde_json::to_string(&cycle(7, "scale")).unwrap();
+        let mut record = cycle(7, "scale");
+        if let Telemetry::Cycle(c) = &mut record {
+            c.force_n[1] = f64::NAN;
+        }
+        let line = serde_json::to_string(&record).unwrap();
         match LogLine::parse(&line) {
             Some(LogLine::Cycle(c)) => {
+                assert!(c.force_n[1].is_nan() && c.force_n[0] == 0.0, "{line}");
                 assert_eq!(
                     (c.cycle, c.mode.as_str(), c.gate.as_str()),
                     (7, "executing", "scale")

@@ -15,8 +15,8 @@ use std::time::{Duration, Instant};
 
 use controller::modes::OperatorCommand;
 use controller::operator::{self, OperatorResponse};
+use controller::telemetry::LogLine;
 use registration::ipc::Isolation;
-use serde_json::Value;
 
 /// Cycle records are sampled every this many cycles (1 kHz): 200 ms between them.
 const LOG_EVERY: u32 = 200;
@@ -115,7 +115,7 @@ fn the_log_survives_kill_9_and_an_existing_log_is_refused() {
     let mut lines: Vec<&str> = text.split('\n').collect();
     // After the last newline: empty, or one line cut by the kill.
     let tail = lines.pop().unwrap_or("");
-    let records: Vec<Value> = lines
+    let records: Vec<LogLine> = lines
         .iter()
         .enumerate()
         .map(|(i, l)| {
@@ -124,22 +124,23 @@ fn the_log_survives_kill_9_and_an_existing_log_is_refused() {
         })
         .collect();
     assert!(
-        tail.is_empty() || serde_json::from_str::<Value>(tail).is_err(),
+        tail.is_empty() || serde_json::from_str::<LogLine>(tail).is_err(),
         "a whole record without its newline: {tail}"
     );
 
     // The transitions: a chain from Boot (a dropped one would break it), holding the ones
     // the answers vouch for — into the stop (the e-stop's, or an earlier timing stop of a
     // loaded machine's loop), then out of it by our reset. Timing stops may come on top.
-    let transitions: Vec<(&str, &str, String)> = records
+    let transitions: Vec<(f64, &str, &str, String)> = records
         .iter()
-        .filter(|v| v["kind"] == "transition")
-        .map(|v| {
-            (
-                v["from"].as_str().unwrap(),
-                v["to"].as_str().unwrap(),
-                v["cause"].to_string(),
-            )
+        .filter_map(|v| match v {
+            LogLine::Transition {
+                t_s,
+                from,
+                to,
+                cause,
+            } => Some((*t_s, from.as_str(), to.as_str(), cause.to_string())),
+            _ => None,
         })
         .collect();
     let summary = format!(
@@ -147,34 +148,29 @@ fn the_log_survives_kill_9_and_an_existing_log_is_refused() {
         bytes.len()
     );
     assert_eq!(
-        transitions.first().map(|t| (t.0, t.1)),
+        transitions.first().map(|t| (t.1, t.2)),
         Some(("boot", "idle")),
         "{summary}"
     );
     for w in transitions.windows(2) {
-        assert_eq!(w[0].1, w[1].0, "a transition is missing: {summary}");
+        assert_eq!(w[0].2, w[1].1, "a transition is missing: {summary}");
     }
     let resets: Vec<usize> = (0..transitions.len())
-        .filter(|&k| transitions[k].2 == "\"reset_accepted\"")
+        .filter(|&k| transitions[k].3 == "\"reset_accepted\"")
         .collect();
     assert_eq!(resets.len(), 1, "{summary}");
     assert!(
         transitions[..resets[0]]
             .iter()
-            .any(|t| t.1 == "protective_stop"),
+            .any(|t| t.2 == "protective_stop"),
         "{summary}"
     );
-    let reset_t_s = records
-        .iter()
-        .filter(|v| v["kind"] == "transition")
-        .nth(resets[0])
-        .and_then(|v| v["t_s"].as_f64())
-        .unwrap();
+    let reset_t_s = transitions[resets[0]].0;
     // The loop time of the kill is at least this (the transition came before its answer).
     let kill_t_s = reset_t_s + killed.duration_since(reset_answered).as_secs_f64();
     let last_t_s = records
         .iter()
-        .filter_map(|v| v["t_s"].as_f64())
+        .filter_map(LogLine::t_s)
         .fold(f64::NEG_INFINITY, f64::max);
     assert!(
         last_t_s >= kill_t_s - MAY_LACK_S,

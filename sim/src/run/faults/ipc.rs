@@ -567,13 +567,11 @@ pub(super) fn registration_supervisor_hung(c: &Campaign) -> Result<FaultResult, 
     )
 }
 
-/// The notes `what` about the tibia, their values.
+/// The notes `what` about the tibia, their values (a non-finite one is left out).
 fn note_values(log: &Log, what: &str) -> Vec<f64> {
-    log.records
-        .iter()
-        .filter(|v| v["kind"] == "note" && v["what"] == what && v["detail"] == "tibia")
-        .filter_map(|v| v["value"].as_f64())
-        .collect()
+    let mut v = log.note_values(what, "tibia");
+    v.retain(|x| !x.is_nan());
+    v
 }
 
 /// The registration process stopped mid-cut and a second process publishing a registration

@@ -136,9 +136,7 @@ pub(super) fn unreachable_plan(c: &Campaign) -> Result<FaultResult, Error> {
     let super::StageRun { report, log, bones } = wired.run_on_stage(c, q0, &mut probe, 2.0)?;
     let (overcut, _) = cut_figures(&bones);
     let outside = bones.iter().fold(0.0, |a, b| a + b.removed_outside_mm3);
-    let refusal_logged = log
-        .refusal("start")
-        .and_then(|v| v["why"].as_str().map(str::to_string));
+    let refusal_logged = log.refusal("start").map(str::to_string);
     checks.push(Check {
         check: "controller refuses to start",
         ok: refusals.get() > 0 && !executing.get() && refusal_logged.is_some(),

@@ -4,7 +4,7 @@
 //! `"max_overcut_mm"`, `"removed_outside_mm3"`, `"reason"` — a public contract — and more).
 
 use controller::modes::Mode;
-use controller::telemetry::Telemetry;
+use controller::telemetry::{LogLine, Telemetry};
 use serde::Serialize;
 use serde_json::Value;
 
@@ -184,15 +184,23 @@ impl FaultResult {
     }
 }
 
-/// The controller's log as JSON values (the session's telemetry file, or the in-process
-/// records serialised the same way). Only transitions, notes, refusals and the cycles the gate
-/// did not simply pass are kept.
+/// The controller's log read back typed ([`LogLine`]: the session's telemetry file, or the
+/// in-process records serialised as the logger writes them). Only transitions, notes,
+/// refusals and the cycles the gate did not simply pass are kept.
 #[derive(Debug, Clone, Default)]
 pub struct Log {
     /// The records.
-    pub records: Vec<Value>,
+    pub records: Vec<LogLine>,
     /// `Controller::stop_reason()` at the end.
     pub stop_reason: Option<String>,
+}
+
+/// Whether a record is kept: everything but the cycles the gate simply passed.
+fn kept(line: &LogLine) -> bool {
+    match line {
+        LogLine::Cycle(c) => !c.reason.is_empty(),
+        _ => true,
+    }
 }
 
 impl Log {
@@ -205,6 +213,7 @@ impl Log {
                 _ => true,
             })
             .filter_map(|t| serde_json::to_value(t).ok())
+            .filter_map(|v| serde_json::from_value::<LogLine>(v).ok())
             .collect();
         Log {
             records,
@@ -216,8 +225,8 @@ impl Log {
     pub fn from_jsonl(text: &str, stop_reason: Option<&str>) -> Log {
         let records = text
             .lines()
-            .filter_map(|l| serde_json::from_str::<Value>(l).ok())
-            .filter(|v| v["kind"] != "cycle" || v["reason"].as_str().is_some_and(|r| !r.is_empty()))
+            .filter_map(LogLine::parse)
+            .filter(kept)
             .collect();
         Log {
             records,
@@ -226,31 +235,55 @@ impl Log {
     }
 
     /// The first transition into `to` whose cause equals `cause` (as JSON).
-    pub fn transition(&self, to: Mode, cause: &Value) -> Option<&Value> {
-        self.records
-            .iter()
-            .find(|v| v["kind"] == "transition" && v["to"] == to.name() && &v["cause"] == cause)
+    pub fn transition(&self, to: Mode, cause: &Value) -> Option<&LogLine> {
+        self.records.iter().find(|v| {
+            matches!(v, LogLine::Transition { to: t, cause: c, .. } if t == to.name() && c == cause)
+        })
     }
 
     /// The first note `what` with `detail`.
-    pub fn note(&self, what: &str, detail: &str) -> Option<&Value> {
-        self.records
-            .iter()
-            .find(|v| v["kind"] == "note" && v["what"] == what && v["detail"] == detail)
+    pub fn note(&self, what: &str, detail: &str) -> Option<&LogLine> {
+        self.records.iter().find(
+            |v| matches!(v, LogLine::Note { what: w, detail: d, .. } if w == what && d == detail),
+        )
     }
 
-    /// The first refusal of `command` (snake case).
-    pub fn refusal(&self, command: &str) -> Option<&Value> {
+    /// The reason logged for the first refusal of `command` (snake case).
+    pub fn refusal<'a>(&'a self, command: &'a str) -> Option<&'a str> {
+        self.refusals(command).next()
+    }
+
+    /// The reasons logged for the refusals of `command` (snake case), in order.
+    pub fn refusals<'a>(&'a self, command: &'a str) -> impl Iterator<Item = &'a str> + 'a {
+        self.records.iter().filter_map(move |v| match v {
+            LogLine::Refused {
+                command: c, why, ..
+            } if c == command => Some(why.as_str()),
+            _ => None,
+        })
+    }
+
+    /// The values of the notes `what` with `detail`, in order.
+    pub fn note_values(&self, what: &str, detail: &str) -> Vec<f64> {
         self.records
             .iter()
-            .find(|v| v["kind"] == "refused" && v["command"] == command)
+            .filter_map(|v| match v {
+                LogLine::Note {
+                    what: w,
+                    detail: d,
+                    value,
+                    ..
+                } if w == what && d == detail => Some(*value),
+                _ => None,
+            })
+            .collect()
     }
 
     /// Cycle records whose gate reason is `code`.
     pub fn cycles_with_reason(&self, code: &str) -> usize {
         self.records
             .iter()
-            .filter(|v| v["kind"] == "cycle" && v["reason"] == code)
+            .filter(|v| matches!(v, LogLine::Cycle(c) if c.reason == code))
             .count()
     }
 
@@ -260,7 +293,8 @@ impl Log {
         self.records
             .iter()
             .filter(|v| {
-                v["kind"] == "note" && v["what"] == "jog_wall_limited" && v["detail"] == code
+                matches!(v, LogLine::Note { what, detail, .. }
+                    if what == "jog_wall_limited" && detail == code)
             })
             .count()
     }
@@ -396,17 +430,10 @@ impl LogExpect {
                 )
             }
             LogExpect::Refused(command, why) => {
-                let r = log.records.iter().find(|v| {
-                    v["kind"] == "refused"
-                        && v["command"] == *command
-                        && v["why"].as_str().is_some_and(|w| w.contains(why))
-                });
+                let r = log.refusals(command).find(|w| w.contains(why));
                 (
                     r.is_some(),
-                    format!(
-                        "{command} refused: {}",
-                        r.and_then(|v| v["why"].as_str()).unwrap_or("MISSING")
-                    ),
+                    format!("{command} refused: {}", r.unwrap_or("MISSING")),
                 )
             }
             LogExpect::Limit(codes) => {
