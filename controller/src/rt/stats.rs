@@ -2,7 +2,7 @@
 //! histograms (1 µs bins up to 20 ms, then one overflow bin and the exact maximum), so the loop
 //! records them without allocating.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Number of 1 µs bins.
 pub const BINS: usize = 20_000;
@@ -17,7 +17,7 @@ pub struct Histogram {
 }
 
 /// Percentiles of a histogram, microseconds (bin upper edges, so never optimistic).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Percentiles {
     /// Median.
     pub p50: f64,

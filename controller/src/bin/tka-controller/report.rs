@@ -8,6 +8,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Args;
+use controller::rt::Percentiles;
+use serde::Deserialize;
 use serde_json::Value;
 use tka_report::html::{Page, Td};
 use tka_report::plot::{Marker, Series, Span, curves, histogram, timeline};
@@ -25,6 +27,58 @@ pub struct ReportArgs {
     /// Output folder (report.html and the plots).
     #[arg(long)]
     out: PathBuf,
+}
+
+/// The fields of the stats file (STATS.json, `controller::app::session::SessionReport`) the
+/// page shows; serde ignores the rest.
+#[derive(Debug, Deserialize)]
+struct StatsFile {
+    cycles: u64,
+    overruns: u64,
+    allocations_after_start: u64,
+    lateness_us: Percentiles,
+    compute_us: Percentiles,
+}
+
+/// A line of the telemetry log (`controller::telemetry::Telemetry`), the fields the page plots:
+/// every one optional, so that a partial or hand-made log draws what it has (a `null`, how a
+/// non-finite number is written, reads as absent). `cause` stays JSON: it is drawn as its
+/// structure (`gate_stop: force_limit`).
+#[derive(Debug, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+enum Line {
+    Transition {
+        t_s: Option<f64>,
+        from: Option<String>,
+        to: Option<String>,
+        #[serde(default)]
+        cause: Value,
+    },
+    Cycle {
+        t_s: Option<f64>,
+        lateness_us: Option<f64>,
+        compute_us: Option<f64>,
+        force_n: Option<[Option<f64>; 3]>,
+        tcp_robot_m: Option<[Option<f64>; 3]>,
+    },
+    /// Notes and refusals: their time only (the timeline ends at the last record).
+    Note { t_s: Option<f64> },
+    /// See `Note`.
+    Refused { t_s: Option<f64> },
+    #[serde(other)]
+    Other,
+}
+
+impl Line {
+    fn t_s(&self) -> Option<f64> {
+        match self {
+            Line::Transition { t_s, .. }
+            | Line::Cycle { t_s, .. }
+            | Line::Note { t_s }
+            | Line::Refused { t_s } => *t_s,
+            Line::Other => None,
+        }
+    }
 }
 
 /// What the log holds, in plotting units.
@@ -59,14 +113,16 @@ fn parse(path: &Path, text: &str) -> Result<Log, String> {
         if line.trim().is_empty() {
             continue;
         }
-        let v: Value =
+        let v: Line =
             serde_json::from_str(line).map_err(|e| format!("{}:{}: {e}", path.display(), n + 1))?;
-        let t = v["t_s"].as_f64().unwrap_or(log.end_s);
+        let t = v.t_s().unwrap_or(log.end_s);
         log.end_s = log.end_s.max(t);
-        match v["kind"].as_str() {
-            Some("transition") => {
-                let to = v["to"].as_str().unwrap_or("?").to_owned();
-                let from = v["from"].as_str().unwrap_or("?").to_owned();
+        match v {
+            Line::Transition {
+                from, to, cause, ..
+            } => {
+                let to = to.unwrap_or_else(|| "?".into());
+                let from = from.unwrap_or_else(|| "?".into());
                 if let Some((t0, m)) = mode.take() {
                     log.spans.push(Span {
                         from_s: t0,
@@ -81,41 +137,35 @@ fn parse(path: &Path, text: &str) -> Result<Log, String> {
                     });
                 }
                 log.causes
-                    .push((t, format!("{from} → {to} ({})", cause_text(&v["cause"]))));
+                    .push((t, format!("{from} → {to} ({})", cause_text(&cause))));
                 mode = Some((t, to));
             }
-            Some("cycle") => {
-                if let Some(x) = v["lateness_us"].as_f64() {
-                    log.lateness_us.push(x);
+            Line::Cycle {
+                lateness_us,
+                compute_us,
+                force_n,
+                tcp_robot_m,
+                ..
+            } => {
+                log.lateness_us.extend(lateness_us);
+                log.compute_us.extend(compute_us);
+                if let Some([Some(f0), Some(f1), Some(f2)]) = force_n {
+                    log.force.push((t, (f0 * f0 + f1 * f1 + f2 * f2).sqrt()));
                 }
-                if let Some(x) = v["compute_us"].as_f64() {
-                    log.compute_us.push(x);
-                }
-                if let Some(f) = v["force_n"].as_array() {
-                    let f: Vec<f64> = f.iter().filter_map(Value::as_f64).collect();
-                    if f.len() == 3 {
-                        log.force
-                            .push((t, (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt()));
+                if let Some([Some(p0), Some(p1), Some(p2)]) = tcp_robot_m {
+                    let p = [p0, p1, p2];
+                    if let Some((t0, q)) = last_tcp
+                        && t > t0
+                    {
+                        let d =
+                            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2))
+                                .sqrt();
+                        log.speed.push((t, 1e3 * d / (t - t0)));
                     }
-                }
-                if let Some(p) = v["tcp_robot_m"].as_array() {
-                    let p: Vec<f64> = p.iter().filter_map(Value::as_f64).collect();
-                    if p.len() == 3 {
-                        let p = [p[0], p[1], p[2]];
-                        if let Some((t0, q)) = last_tcp
-                            && t > t0
-                        {
-                            let d = ((p[0] - q[0]).powi(2)
-                                + (p[1] - q[1]).powi(2)
-                                + (p[2] - q[2]).powi(2))
-                            .sqrt();
-                            log.speed.push((t, 1e3 * d / (t - t0)));
-                        }
-                        last_tcp = Some((t, p));
-                    }
+                    last_tcp = Some((t, p));
                 }
             }
-            _ => {}
+            Line::Note { .. } | Line::Refused { .. } | Line::Other => {}
         }
     }
     if let Some((t0, m)) = mode {
@@ -256,26 +306,26 @@ fn write(a: &ReportArgs) -> Result<PathBuf, String> {
     }
     if let Some(stats) = &a.stats {
         let s = std::fs::read_to_string(stats).map_err(|e| format!("{}: {e}", stats.display()))?;
-        let v: Value = serde_json::from_str(&s).map_err(|e| format!("{}: {e}", stats.display()))?;
+        let v: StatsFile =
+            serde_json::from_str(&s).map_err(|e| format!("{}: {e}", stats.display()))?;
         page.h2("Timing of every cycle (stats file)");
-        let row = |name: &str, key: &str| {
-            let p = &v[key];
+        let row = |name: &str, p: &Percentiles| {
             let mut r = vec![Td::Text(name.into())];
-            for q in ["p50", "p99", "p999", "max"] {
-                r.push(Td::num(p[q].as_f64(), 1));
+            for q in [p.p50, p.p99, p.p999, p.max] {
+                r.push(Td::num(Some(q), 1));
             }
             r
         };
         page.table(
             &["µs", "p50", "p99", "p99.9", "max"],
             &[
-                row("wake-up lateness", "lateness_us"),
-                row("compute", "compute_us"),
+                row("wake-up lateness", &v.lateness_us),
+                row("compute", &v.compute_us),
             ],
         );
         page.p(&format!(
             "cycles {}, deadlines missed {}, allocations after start {}",
-            v["cycles"], v["overruns"], v["allocations_after_start"]
+            v.cycles, v.overruns, v.allocations_after_start
         ));
     }
     page.h2("Transitions");
