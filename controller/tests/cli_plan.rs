@@ -5,7 +5,37 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-use serde_json::Value;
+use serde::Deserialize;
+
+/// passes.json as this test reads it: the public summary fields it checks (serde ignores the
+/// rest).
+#[derive(Debug, Deserialize)]
+struct Passes {
+    robot_from_ct_mm: [[f64; 4]; 4],
+    total_estimated_s: f64,
+    planes: Vec<PlaneSummary>,
+    segments: Vec<Segment>,
+}
+
+/// One plane of passes.json.
+#[derive(Debug, Deserialize)]
+struct PlaneSummary {
+    name: String,
+    layers_mm: Vec<f64>,
+    path_length_mm: f64,
+    estimated_s: f64,
+}
+
+/// One segment of passes.json.
+#[derive(Debug, Deserialize)]
+struct Segment {
+    kind: String,
+    from_mm: [f64; 3],
+}
+
+fn read_passes(path: &std::path::Path) -> Passes {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
 
 fn repo(p: &str) -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).join(p)
@@ -46,9 +76,8 @@ fn femur_plan_writes_the_summary_and_drawings() {
     ]);
     assert_eq!(code, 0, "{stderr}");
     assert!(stdout.contains("total"), "{stdout}");
-    let j: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    let planes = j["planes"].as_array().unwrap();
-    let names: Vec<&str> = planes.iter().map(|p| p["name"].as_str().unwrap()).collect();
+    let j = read_passes(&out);
+    let names: Vec<&str> = j.planes.iter().map(|p| p.name.as_str()).collect();
     assert_eq!(
         names,
         [
@@ -60,27 +89,19 @@ fn femur_plan_writes_the_summary_and_drawings() {
         ]
     );
     let mut total = 0.0;
-    for p in planes {
-        let layers: Vec<f64> = p["layers_mm"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect();
+    for p in &j.planes {
+        let layers = &p.layers_mm;
         assert!(
             !layers.is_empty() && layers.iter().all(|l| (2.0..=3.0).contains(l)),
-            "{p}"
+            "{p:?}"
         );
-        assert!(p["path_length_mm"].as_f64().unwrap() > 100.0);
-        total += p["estimated_s"].as_f64().unwrap();
-        assert!(
-            svg.join(format!("{}.svg", p["name"].as_str().unwrap()))
-                .exists()
-        );
+        assert!(p.path_length_mm > 100.0);
+        total += p.estimated_s;
+        assert!(svg.join(format!("{}.svg", p.name)).exists());
     }
-    assert!((total - j["total_estimated_s"].as_f64().unwrap()).abs() < 1e-6);
-    let segs = j["segments"].as_array().unwrap();
-    assert!(segs.iter().any(|s| s["kind"] == "cut") && segs.iter().any(|s| s["kind"] == "plunge"));
+    assert!((total - j.total_estimated_s).abs() < 1e-6);
+    let segs = &j.segments;
+    assert!(segs.iter().any(|s| s.kind == "cut") && segs.iter().any(|s| s.kind == "plunge"));
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -111,16 +132,11 @@ fn tibia_plan_follows_the_registration_and_refuses_an_unreachable_one() {
         out.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{stderr}");
-    let j: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    assert_eq!(j["robot_from_ct_mm"][0][3].as_f64().unwrap(), 560.0);
-    assert_eq!(j["planes"][0]["name"], "tibial");
+    let j = read_passes(&out);
+    assert_eq!(j.robot_from_ct_mm[0][3], 560.0);
+    assert_eq!(j.planes[0].name, "tibial");
     // The first segment starts near the bone as registered (within 0.3 m of its origin).
-    let from: Vec<f64> = j["segments"][0]["from_mm"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
+    let from = j.segments[0].from_mm;
     let d =
         ((from[0] - 560.0).powi(2) + (from[1] + 340.0).powi(2) + (from[2] - 215.0).powi(2)).sqrt();
     assert!(d < 300.0, "{d}");

@@ -15,7 +15,7 @@ use controller::hw::{ErrorCode, ForceSensor, HardwareInputs, RobotBackend};
 use controller::rt::clock::monotonic_ns;
 use controller::serial::{AtiConfig, Calibration, ServoConfig, ServoLink};
 use sim::run::HardwareParams;
-use sim::run::devices::{DevicesOptions, control, run_devices};
+use sim::run::devices::{DevicesInfo, DevicesOptions, control, run_devices};
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -61,11 +61,14 @@ fn scripted_and_socket_faults_reach_the_running_devices_and_the_report_lists_the
         run_devices(&opts, &flag, |info| tx.send(info.clone()).unwrap()).unwrap()
     });
     let info = rx.recv_timeout(Duration::from_secs(60)).unwrap();
-    let json: serde_json::Value =
+    // devices.json reads back as what the devices announced.
+    let file: DevicesInfo =
         serde_json::from_str(&std::fs::read_to_string(out.join("devices/devices.json")).unwrap())
             .unwrap();
-    assert_eq!(json["robot_port"], info.robot_port.as_str());
-    assert_eq!(json["ft_port"], info.ft_port.as_str());
+    assert_eq!(
+        (&file.robot_port, &file.ft_port, &file.control, file.pid),
+        (&info.robot_port, &info.ft_port, &info.control, info.pid)
+    );
 
     // The production drivers, by path (watchdogs relaxed for a loaded test machine).
     let mut cfg = ServoConfig::new(info.robot_port.clone());
