@@ -12,6 +12,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use controller::telemetry::LogLine;
+use rustix::process::{Pid, Signal, kill_process};
 use tests::process::{Running, Scene, json};
 use tests::reports::{RegistrationResult, RunStats};
 
@@ -273,11 +274,7 @@ fn wait_mode(s: &Scene, mode: &str, limit: Duration) {
 
 /// Stops a process as Ctrl-C does (SIGTERM) and waits for it.
 fn terminate(p: &mut Running) {
-    let status = Command::new("kill")
-        .args(["-TERM", &p.0.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
+    kill_process(Pid::from_child(&p.0), Signal::TERM).unwrap();
     p.wait_for(Duration::from_secs(10));
 }
 
@@ -525,10 +522,8 @@ fn sigterm_mid_job_stops_the_arm_and_powers_it_off_before_the_process_exits() {
     wait_line(&log, r#""to":"executing""#, Duration::from_secs(120));
     // Some way into the job (simulated time runs ~300 times faster than this wait).
     std::thread::sleep(Duration::from_millis(200));
-    let pid = libc::pid_t::try_from(run.0.id()).unwrap();
-    // SAFETY: `kill` with a valid signal number only sends the signal; the pid is our child's,
-    // still running (it has not been waited for).
-    assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
+    // Our child, still running (it has not been waited for).
+    kill_process(Pid::from_child(&run.0), Signal::TERM).unwrap();
     let status = run.wait_for(Duration::from_secs(30));
     let err = std::fs::read_to_string(s.file("controller.err")).unwrap_or_default();
     // Handled, not killed: a clean exit once the arm was at rest and the drives off.

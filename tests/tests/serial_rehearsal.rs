@@ -20,6 +20,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use controller::telemetry::LogLine;
+use rustix::process::{Pid, Signal, kill_process};
 use sim::run::cut::PlaneLine;
 use sim::run::devices::{DevicesInfo, DevicesReport};
 use tests::process::{Running, Scene, json};
@@ -206,9 +207,8 @@ fn the_production_controller_cuts_the_tibia_over_the_serial_links_as_the_simulat
 
     // Ctrl-C to the devices: they measure the cut.
     assert_eq!(s.inject("enable release").0, 0);
-    // SAFETY: kill() sends a signal to our own child process, by its id; no memory involved.
-    let rc = unsafe { libc::kill(devices.0.id() as i32, libc::SIGINT) };
-    assert_eq!(rc, 0);
+    // Our own child, still running (not waited for yet).
+    kill_process(Pid::from_child(&devices.0), Signal::INT).unwrap();
     let st = devices.wait_for(Duration::from_secs(60));
     let out = std::fs::read_to_string(s.file("devices.out")).unwrap_or_default();
     assert!(st.success(), "tka-sim devices: {st}\n{out}");

@@ -1,5 +1,7 @@
 //! The process's real-time setup: lock memory (`mlockall`) and run the loop thread under
-//! `SCHED_FIFO`. Both need privileges (root or `CAP_SYS_NICE` / `CAP_IPC_LOCK` and a
+//! `SCHED_FIFO`, pinned to a CPU when asked (`sched_setaffinity`). `mlockall` and the pinning
+//! go through `rustix` (safe calls); `pthread_setschedparam`, which rustix does not cover,
+//! through `libc`. Both need privileges (root or `CAP_SYS_NICE` / `CAP_IPC_LOCK` and a
 //! suitable `RLIMIT_RTPRIO`); without them the loop still runs, and says so at start-up.
 
 use serde::Serialize;
@@ -57,9 +59,8 @@ impl RtSetup {
 
 /// Locks all present and future pages of the process in memory.
 pub fn lock_memory() -> Result<(), i32> {
-    // SAFETY: mlockall takes flags only and touches no memory of ours.
-    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-    if rc == 0 { Ok(()) } else { Err(last_errno()) }
+    use rustix::mm::{MlockAllFlags, mlockall};
+    mlockall(MlockAllFlags::CURRENT | MlockAllFlags::FUTURE).map_err(|e| e.raw_os_error())
 }
 
 /// Puts the calling thread under `SCHED_FIFO` at `priority`.
@@ -77,18 +78,14 @@ pub fn set_fifo(priority: i32) -> Result<(), i32> {
 /// keeping other work off that CPU, this is what bounds the loop's wake-up latency on a
 /// multi-core machine; without, it at least keeps the loop's cache warm.
 pub fn pin_to_cpu(cpu: usize) -> Result<(), i32> {
-    if cpu >= libc::CPU_SETSIZE as usize {
-        return Err(libc::EINVAL);
+    use rustix::thread::{CpuSet, sched_setaffinity};
+    if cpu >= CpuSet::MAX_CPU {
+        return Err(rustix::io::Errno::INVAL.raw_os_error());
     }
-    // SAFETY: an all-zero cpu_set_t is a valid empty set; CPU_SET writes inside it (the index
-    // is checked above); sched_setaffinity(0, ..) acts on the calling thread and reads `set`
-    // only for the duration of the call.
-    let rc = unsafe {
-        let mut set: libc::cpu_set_t = core::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set)
-    };
-    if rc == 0 { Ok(()) } else { Err(last_errno()) }
+    let mut set = CpuSet::new();
+    set.set(cpu);
+    // `None`: the calling thread.
+    sched_setaffinity(None, &set).map_err(|e| e.raw_os_error())
 }
 
 /// Tries all three, for the calling thread (call it from the loop thread before its first
@@ -120,8 +117,4 @@ pub fn setup(priority: i32, lock: bool, cpu: Option<usize>) -> RtSetup {
         cpu,
         affinity_errno,
     }
-}
-
-fn last_errno() -> i32 {
-    std::io::Error::last_os_error().raw_os_error().unwrap_or(0)
 }

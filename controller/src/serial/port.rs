@@ -1,9 +1,15 @@
 //! A serial port for the real-time loop: opened and configured by `serialport` (a `TTYPort`),
-//! then used through its raw file descriptor in non-blocking mode, so that a read or write
+//! then used through its file descriptor in non-blocking mode, so that a read or write
 //! never waits and never allocates (`serialport`'s own `Read`/`Write` poll with a timeout and
-//! build `String` errors). [`TxQueue`] holds what the port did not take yet.
+//! build `String` errors). The system calls (`fcntl`, `read`, `write`, `tcflush`) go through
+//! `rustix`: safe, allocation-free, errors as `Errno` numbers. [`TxQueue`] holds what the port
+//! did not take yet.
 
-use std::os::fd::{AsRawFd, RawFd};
+use std::os::fd::{AsRawFd, BorrowedFd, RawFd};
+
+use rustix::fs::{OFlags, fcntl_getfl, fcntl_setfl};
+use rustix::io::Errno;
+use rustix::termios::{QueueSelector, tcflush};
 
 use serialport::{DataBits, FlowControl, Parity, SerialPort, StopBits, TTYPort};
 
@@ -53,31 +59,24 @@ impl RawPort {
     pub fn from_tty(link: Link, tty: TTYPort) -> Result<Self, OpenError> {
         let fd = tty.as_raw_fd();
         let name = tty.name().unwrap_or_else(|| format!("fd {fd}"));
-        let os_error = |what: &'static str| OpenError::Port {
-            link,
-            port: name.clone(),
-            source: serialport::Error::new(
-                serialport::ErrorKind::Io(std::io::Error::last_os_error().kind()),
-                what,
-            ),
-        };
-        // SAFETY: `fd` is the open descriptor `tty` owns; F_GETFL reads its status flags and
-        // touches no memory of ours.
-        let flags = unsafe { libc::fcntl(fd, libc::F_GETFL) };
-        if flags < 0 {
-            return Err(os_error("fcntl(F_GETFL) failed"));
-        }
-        // SAFETY: as above; F_SETFL with the flags just read plus O_NONBLOCK only changes how
-        // reads and writes on this descriptor wait.
-        if unsafe { libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK) } < 0 {
-            return Err(os_error("fcntl(F_SETFL, O_NONBLOCK) failed"));
-        }
         let mut port = Self {
             tty,
             fd,
             link,
             name,
         };
+        let os_error = |port: &RawPort, what: &'static str, e: Errno| OpenError::Port {
+            link,
+            port: port.name.clone(),
+            source: serialport::Error::new(
+                serialport::ErrorKind::Io(std::io::Error::from(e).kind()),
+                what,
+            ),
+        };
+        let flags =
+            fcntl_getfl(port.fd()).map_err(|e| os_error(&port, "fcntl(F_GETFL) failed", e))?;
+        fcntl_setfl(port.fd(), flags | OFlags::NONBLOCK)
+            .map_err(|e| os_error(&port, "fcntl(F_SETFL, O_NONBLOCK) failed", e))?;
         port.discard_input().map_err(|source| OpenError::Link {
             port: port.name.clone(),
             source,
@@ -102,17 +101,12 @@ impl RawPort {
             return Ok(0);
         }
         for _ in 0..EINTR_RETRIES {
-            // SAFETY: `buf` is a valid, writable region of `buf.len()` bytes for the whole
-            // call, and `self.fd` is open for as long as `self.tty` lives.
-            let n = unsafe { libc::read(self.fd, buf.as_mut_ptr().cast(), buf.len()) };
-            match n {
-                n if n > 0 => return Ok(n as usize),
+            match rustix::io::read(self.fd(), &mut *buf) {
+                Ok(n) if n > 0 => return Ok(n),
                 // A tty in raw mode reads 0 only at end of file: the other end hung up.
-                0 => return Err(SerialError::Disconnected { link: self.link }),
-                _ => match errno() {
-                    libc::EINTR => continue,
-                    e => return self.classify(e),
-                },
+                Ok(_) => return Err(SerialError::Disconnected { link: self.link }),
+                Err(Errno::INTR) => continue,
+                Err(e) => return self.classify(e),
             }
         }
         Ok(0)
@@ -124,15 +118,10 @@ impl RawPort {
             return Ok(0);
         }
         for _ in 0..EINTR_RETRIES {
-            // SAFETY: `buf` is a valid, readable region of `buf.len()` bytes for the whole
-            // call, and `self.fd` is open for as long as `self.tty` lives.
-            let n = unsafe { libc::write(self.fd, buf.as_ptr().cast(), buf.len()) };
-            if n >= 0 {
-                return Ok(n as usize);
-            }
-            match errno() {
-                libc::EINTR => continue,
-                e => return self.classify(e),
+            match rustix::io::write(self.fd(), buf) {
+                Ok(n) => return Ok(n),
+                Err(Errno::INTR) => continue,
+                Err(e) => return self.classify(e),
             }
         }
         Ok(0)
@@ -140,27 +129,28 @@ impl RawPort {
 
     /// Discards everything received and not read yet (`tcflush(TCIFLUSH)`; does not wait).
     pub fn discard_input(&mut self) -> Result<(), SerialError> {
-        // SAFETY: `self.fd` is an open tty descriptor; TCIFLUSH drops the kernel's input queue
-        // and touches no memory of ours.
-        if unsafe { libc::tcflush(self.fd, libc::TCIFLUSH) } == 0 {
-            Ok(())
-        } else {
-            self.classify(errno()).map(|_| ())
-        }
+        tcflush(self.fd(), QueueSelector::IFlush).or_else(|e| self.classify(e).map(|_| ()))
     }
 
-    /// Maps a failed call's `errno`: would-block is "nothing now", hang-up errors are a
+    /// The descriptor, borrowed for as long as `self`.
+    fn fd(&self) -> BorrowedFd<'_> {
+        // SAFETY: `self.fd` is the descriptor `self.tty` owns and keeps open until it is
+        // dropped with `self`; the borrow cannot outlive `self`.
+        unsafe { BorrowedFd::borrow_raw(self.fd) }
+    }
+
+    /// Maps a failed call's error: would-block is "nothing now", hang-up errors are a
     /// disconnection, anything else is reported with its number.
-    fn classify(&self, e: i32) -> Result<usize, SerialError> {
+    fn classify(&self, e: Errno) -> Result<usize, SerialError> {
         match e {
             // EWOULDBLOCK equals EAGAIN on Linux, not everywhere.
-            e if e == libc::EAGAIN || e == libc::EWOULDBLOCK => Ok(0),
-            libc::EIO | libc::ENXIO | libc::ENODEV | libc::EBADF | libc::EPIPE => {
+            e if e == Errno::AGAIN || e == Errno::WOULDBLOCK => Ok(0),
+            Errno::IO | Errno::NXIO | Errno::NODEV | Errno::BADF | Errno::PIPE => {
                 Err(SerialError::Disconnected { link: self.link })
             }
-            errno => Err(SerialError::Io {
+            e => Err(SerialError::Io {
                 link: self.link,
-                errno,
+                errno: e.raw_os_error(),
             }),
         }
     }
@@ -169,11 +159,6 @@ impl RawPort {
     pub fn tty(&self) -> &TTYPort {
         &self.tty
     }
-}
-
-/// `errno` of the last failed call on this thread (no allocation: an OS error is a number).
-fn errno() -> i32 {
-    std::io::Error::last_os_error().raw_os_error().unwrap_or(0)
 }
 
 /// Bytes waiting to be written, in a fixed buffer of `N` bytes.

@@ -30,6 +30,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use registration::ipc::Isolation;
 use registration::wire::Bone;
+use rustix::process::{Pid, Signal, kill_process, set_parent_process_death_signal};
 use serde::{Deserialize, Serialize};
 
 use super::cut::PlaneLine;
@@ -283,12 +284,9 @@ pub(crate) struct Registrars(pub(crate) Vec<(Bone, Child)>);
 impl Registrars {
     pub(crate) fn stop(&mut self) {
         for (_, c) in &mut self.0 {
-            let pid = c.id() as libc::pid_t;
-            // SAFETY: `kill` with a pid of a child we spawned and still own (not yet waited
-            // for, so the pid cannot have been reused) and a valid signal number.
-            unsafe {
-                libc::kill(pid, libc::SIGTERM);
-            }
+            // A child we spawned and still own (not yet waited for, so its pid cannot have
+            // been reused). One already gone is fine: it is waited for below.
+            let _ = kill_process(Pid::from_child(c), Signal::TERM);
         }
         for (_, c) in &mut self.0 {
             let _ = c.wait();
@@ -487,11 +485,12 @@ impl RegistrarSpec {
         // goes too, instead of publishing to nobody forever. (Linux sends the signal when the
         // *thread* that started the child ends: here the one that runs the surgery and stops
         // its registrars anyway.)
-        // SAFETY: the closure runs in the forked child before exec and only calls prctl, which
-        // is async-signal-safe; it allocates nothing and touches no lock.
+        // SAFETY: the closure runs in the forked child before exec and only makes the prctl
+        // system call (rustix: a raw syscall, async-signal-safe); it allocates nothing and
+        // touches no lock.
         unsafe {
             std::os::unix::process::CommandExt::pre_exec(&mut cmd, || {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                let _ = set_parent_process_death_signal(Some(Signal::TERM));
                 Ok(())
             });
         }

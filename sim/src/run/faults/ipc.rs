@@ -42,6 +42,7 @@ use controller::rt::StepClock;
 use nalgebra::Vector3;
 use registration::ipc::Isolation;
 use registration::wire::Bone;
+use rustix::process::{Pid, Signal, kill_process};
 use serde_json::Value;
 
 use super::cutting::mid_cut;
@@ -66,10 +67,10 @@ pub const RE_REGISTRATION_OFFSET_MM: f64 = 3.0;
 #[derive(Debug, Clone)]
 enum Injection {
     /// SIGKILL to the registration process.
-    Kill(libc::pid_t),
+    Kill(Pid),
     /// SIGTERM to the registration process, and a second one started that publishes another
     /// registration.
-    Replace(libc::pid_t, Box<RegistrarSpec>),
+    Replace(Pid, Box<RegistrarSpec>),
     /// The supervisor thread stops writing its verdicts.
     HangSupervisor,
 }
@@ -185,7 +186,7 @@ fn case(c: &Campaign, name: &str) -> Result<(std::path::PathBuf, std::path::Path
 fn scenario(
     c: &Campaign,
     name: &str,
-    what: impl FnOnce(libc::pid_t, &RegistrarSpec) -> Result<Injection, Error>,
+    what: impl FnOnce(Pid, &RegistrarSpec) -> Result<Injection, Error>,
     judge: impl FnOnce(&Campaign, Outcome<'_>) -> FaultResult,
 ) -> Result<FaultResult, Error> {
     let (exe, dir) = case(c, name)?;
@@ -206,7 +207,7 @@ fn scenario(
     let mut registrars = Registrars(Vec::new());
     let run = spec.spawn().and_then(|child| {
         let child = spec.wait_published(child)?;
-        let pid = child.id() as libc::pid_t;
+        let pid = Pid::from_child(&child);
         registrars.0.push((Bone::Tibia, child));
         let injection = what(pid, &spec)?;
         run_session(
@@ -233,7 +234,7 @@ struct Run {
     m: Measure,
     resume: Resume,
     seen: Seen,
-    pid: libc::pid_t,
+    pid: Pid,
 }
 
 /// A run and its log, for the scenario's verdict.
@@ -245,7 +246,7 @@ struct Outcome<'a> {
 fn run_session(
     c: &Campaign,
     injection: Injection,
-    pid: libc::pid_t,
+    pid: Pid,
     dir: &Path,
     service: String,
     isolation: &Isolation,
@@ -364,9 +365,9 @@ fn ipc_script(
         s.first_id = ctl.intake().in_use(Bone::Tibia).map(|r| r.id);
         seen_at_injection.set(s);
         match &injection {
-            Injection::Kill(pid) => signal(*pid, libc::SIGKILL),
+            Injection::Kill(pid) => signal(*pid, Signal::KILL),
             Injection::Replace(pid, spec) => {
-                signal(*pid, libc::SIGTERM);
+                signal(*pid, Signal::TERM);
                 *second.borrow_mut() = Some(spec.spawn().map_err(|e| e.to_string()));
             }
             Injection::HangSupervisor => io.registrations.board().suspend_supervisor(),
@@ -423,12 +424,10 @@ fn ipc_script(
     script
 }
 
-fn signal(pid: libc::pid_t, sig: libc::c_int) {
-    // SAFETY: kill(2) on the pid of a child the campaign spawned and still owns (not yet
-    // waited for, so the pid cannot have been reused), with a valid signal number.
-    unsafe {
-        libc::kill(pid, sig);
-    }
+/// Sends `sig` to a child the campaign spawned and still owns (not yet waited for, so the pid
+/// cannot have been reused); one already gone is not an error here.
+fn signal(pid: Pid, sig: Signal) {
+    let _ = kill_process(pid, sig);
 }
 
 /// The checks after a pause for a lost publisher: the operator's resume is taken by the mode
