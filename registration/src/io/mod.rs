@@ -19,7 +19,7 @@ use nalgebra::{Point3, Vector3};
 use std::path::Path;
 
 pub use ply::{PlyEncoding, write_ply};
-pub use points::write_points_csv;
+pub use points::{write_points_csv, write_points_csv_mm};
 /// Result files are written atomically by the wire crate's writer, which the controller uses too.
 pub use wire::files::{write_atomic, write_atomic_with};
 

@@ -30,7 +30,8 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use registration::ipc::Isolation;
 use registration::wire::Bone;
-use serde::Serialize;
+use rustix::process::{Pid, Signal, kill_process, set_parent_process_death_signal};
+use serde::{Deserialize, Serialize};
 
 use super::cut::PlaneLine;
 use super::job::PlaneClock;
@@ -271,17 +272,10 @@ pub fn true_pose(
         * Isometry3::from_parts(Translation3::identity(), rot)
 }
 
+/// The surgery's point lists: `x,y,z` millimetres with four decimals (0.1 µm; the surgery's
+/// figures and the golden trace were measured on points written so).
 pub(crate) fn write_points_csv(path: &Path, pts: &[Point3<f64>]) -> Result<(), Error> {
-    let mut text = String::from("x,y,z\n");
-    for p in pts {
-        text.push_str(&format!(
-            "{:.4},{:.4},{:.4}\n",
-            p.x * 1e3,
-            p.y * 1e3,
-            p.z * 1e3
-        ));
-    }
-    registration::io::write_atomic(path, text.as_bytes()).map_err(|e| Error::io(path, e))
+    registration::io::write_points_csv_mm(path, pts, 4).map_err(|e| Error::io(path, e))
 }
 
 /// The registration processes, stopped (SIGTERM) when dropped.
@@ -290,12 +284,9 @@ pub(crate) struct Registrars(pub(crate) Vec<(Bone, Child)>);
 impl Registrars {
     pub(crate) fn stop(&mut self) {
         for (_, c) in &mut self.0 {
-            let pid = c.id() as libc::pid_t;
-            // SAFETY: `kill` with a pid of a child we spawned and still own (not yet waited
-            // for, so the pid cannot have been reused) and a valid signal number.
-            unsafe {
-                libc::kill(pid, libc::SIGTERM);
-            }
+            // A child we spawned and still own (not yet waited for, so its pid cannot have
+            // been reused). One already gone is fine: it is waited for below.
+            let _ = kill_process(Pid::from_child(c), Signal::TERM);
         }
         for (_, c) in &mut self.0 {
             let _ = c.wait();
@@ -494,11 +485,12 @@ impl RegistrarSpec {
         // goes too, instead of publishing to nobody forever. (Linux sends the signal when the
         // *thread* that started the child ends: here the one that runs the surgery and stops
         // its registrars anyway.)
-        // SAFETY: the closure runs in the forked child before exec and only calls prctl, which
-        // is async-signal-safe; it allocates nothing and touches no lock.
+        // SAFETY: the closure runs in the forked child before exec and only makes the prctl
+        // system call (rustix: a raw syscall, async-signal-safe); it allocates nothing and
+        // touches no lock.
         unsafe {
             std::os::unix::process::CommandExt::pre_exec(&mut cmd, || {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                let _ = set_parent_process_death_signal(Some(Signal::TERM));
                 Ok(())
             });
         }
@@ -552,6 +544,34 @@ fn declared_model_error_mm(world: &crate::realism::WorldErrors) -> Option<(f64, 
     })
 }
 
+/// The fields of a `tka-register` RESULT.json ([`registration::report::ResultReport`]) the
+/// surgery's report takes; serde ignores the rest. A missing field or `null` (how a
+/// non-finite number is written) reads as absent, as it did when these were looked up by path.
+#[derive(Debug, Default, Deserialize)]
+struct ResultFields {
+    rms_mm: Option<f64>,
+    #[serde(default)]
+    outliers: Vec<usize>,
+    #[serde(default)]
+    diagnostics: DiagnosticsFields,
+}
+
+/// RESULT.json's `"diagnostics"` ([`registration::report::DiagnosticsReport`]), the part read.
+#[derive(Debug, Default, Deserialize)]
+struct DiagnosticsFields {
+    weakest_constraint: Option<f64>,
+    #[serde(default)]
+    weakest_direction: String,
+    #[serde(default)]
+    predicted_tre_mm: TreFields,
+}
+
+/// `"predicted_tre_mm"` ([`registration::report::TreReport`]), the part read.
+#[derive(Debug, Default, Deserialize)]
+struct TreFields {
+    max: Option<f64>,
+}
+
 /// Scores a registration result against the truth.
 fn score(
     bone: Bone,
@@ -563,7 +583,7 @@ fn score(
     default_pose: &Isometry3<f64>,
 ) -> Result<RegistrationLine, Error> {
     let text = std::fs::read_to_string(result).map_err(|e| Error::io(result, e))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
+    let v: ResultFields = serde_json::from_str(&text)
         .map_err(|e| Error::Setup(format!("{}: {e}", result.display())))?;
     let stored =
         registration::report::read_result(result).map_err(|e| Error::Setup(e.to_string()))?;
@@ -592,20 +612,15 @@ fn score(
             e.translation.y * 1e3,
             e.translation.z * 1e3,
         ],
-        predicted_tre_mm: v["diagnostics"]["predicted_tre_mm"]["max"].as_f64(),
+        predicted_tre_mm: v.diagnostics.predicted_tre_mm.max,
         actual_tre_mm: tre.iter().fold(0.0, |a: f64, b| a.max(*b)) * 1e3,
         actual_tre_truth_mm: tre_hidden.iter().fold(0.0, |a: f64, b| a.max(*b)) * 1e3,
         angle_truth_deg: deg(e_hidden.angle),
         translation_truth_mm: e_hidden.position_error() * 1e3,
-        rms_mm: v["rms_mm"].as_f64().unwrap_or(f64::NAN),
-        outliers_removed: v["outliers"].as_array().map_or(0, Vec::len),
-        weakest_constraint: v["diagnostics"]["weakest_constraint"]
-            .as_f64()
-            .unwrap_or(f64::NAN),
-        weakest_direction: v["diagnostics"]["weakest_direction"]
-            .as_str()
-            .unwrap_or("")
-            .to_string(),
+        rms_mm: v.rms_mm.unwrap_or(f64::NAN),
+        outliers_removed: v.outliers.len(),
+        weakest_constraint: v.diagnostics.weakest_constraint.unwrap_or(f64::NAN),
+        weakest_direction: v.diagnostics.weakest_direction,
         true_pose_rotation_deg: deg(pose_diff.rotation.angle()),
         true_pose_offset_mm: (truth.translation.vector - default_pose.translation.vector).norm()
             * 1e3,
