@@ -204,10 +204,7 @@ pub struct RegistrationIntake {
 }
 
 fn index(bone: Bone) -> usize {
-    match bone {
-        Bone::Femur => 0,
-        Bone::Tibia => 1,
-    }
+    bone.index()
 }
 
 const BONES: [Bone; 2] = [Bone::Femur, Bone::Tibia];

@@ -9,7 +9,6 @@
 use wire::Bone;
 
 use super::Controller;
-use super::cycle::bone_index;
 use crate::modes::{
     Event, JogMode, Mode, OperatorCommand, Outcome as ModeOutcome, Refusal, ShutdownCause,
 };
@@ -285,7 +284,7 @@ impl Controller {
         let Some(first) = self.order.first().copied() else {
             return false;
         };
-        let Some(p) = self.active[bone_index(first)].as_deref() else {
+        let Some(p) = self.active[first.index()].as_deref() else {
             return false;
         };
         self.exec
@@ -296,7 +295,7 @@ impl Controller {
     /// Puts the planned trajectory of `bone` in use; if the job is on that bone, rejoins the
     /// new trajectory at the start of the layer it was cutting.
     fn swap_in(&mut self, bone: Bone) {
-        let i = bone_index(bone);
+        let i = bone.index();
         let Some(new) = self.planned[i].take() else {
             return;
         };

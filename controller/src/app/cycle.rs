@@ -50,14 +50,6 @@ pub struct Io<'a, R, F, S, M = NoBoneMonitor> {
     pub bone_monitor: &'a mut M,
 }
 
-/// Index of a bone in per-bone arrays.
-pub(crate) fn bone_index(bone: Bone) -> usize {
-    match bone {
-        Bone::Femur => 0,
-        Bone::Tibia => 1,
-    }
-}
-
 /// What one cycle did, for the runner and the simulator.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepReport {
@@ -390,7 +382,7 @@ impl Controller {
     /// The registration the newest planned, not yet used trajectory of `bone` was planned for
     /// (what an `accept` would put in use).
     pub fn planned_registration(&self, bone: Bone) -> Option<u64> {
-        self.planned[bone_index(bone)]
+        self.planned[bone.index()]
             .as_ref()
             .map(|p| p.registration_id)
     }

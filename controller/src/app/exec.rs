@@ -21,7 +21,6 @@ use safety::{Gate, Joints};
 use wire::Bone;
 
 use super::ControllerConfig;
-use super::cycle::bone_index;
 use super::job::PlannedBone;
 use crate::kinematics::{IkOptions, Puma560};
 use crate::modes::Mode;
@@ -312,7 +311,7 @@ impl Exec {
                 };
             }
             Phase::Follow { bone, s, .. } | Phase::Rejoin { bone, s, .. } => {
-                let Some(p) = active[bone_index(bone)].as_deref() else {
+                let Some(p) = active[bone.index()].as_deref() else {
                     return;
                 };
                 let target = p
@@ -373,7 +372,7 @@ impl Exec {
                 let (q, _) = mv.sample(t_req);
                 self.pending = Pending::Transfer { t: t_req };
                 // Where it leads: the start, or the layer a replanned trajectory is joined at.
-                let (plane, layer) = active[bone_index(bone)]
+                let (plane, layer) = active[bone.index()]
                     .as_deref()
                     .filter(|_| s > 0.0)
                     .map_or((0, 0), |p| {
@@ -396,7 +395,7 @@ impl Exec {
                 })
             }
             Phase::Follow { bone, s, cursor } => {
-                let p = active[bone_index(bone)].as_deref()?;
+                let p = active[bone.index()].as_deref()?;
                 let mut cursor = cursor;
                 let s_req = s + dt_s * rate;
                 let sample = p.trajectory.sample(&mut cursor, s_req);
@@ -426,7 +425,7 @@ impl Exec {
                 s,
                 ..
             } => {
-                let p = active[bone_index(bone)].as_deref()?;
+                let p = active[bone.index()].as_deref()?;
                 let target = p.trajectory.sample(&mut Cursor::default(), s);
                 let t_req = t + dt_s * rate;
                 let u = smoothstep(t_req / duration_s);
@@ -444,7 +443,7 @@ impl Exec {
                 t,
                 duration_s,
             } => {
-                let p = active[bone_index(bone)].as_deref()?;
+                let p = active[bone.index()].as_deref()?;
                 let target = p.trajectory.sample(&mut Cursor::default(), s);
                 let t_req = t + dt_s * rate;
                 let u = smoothstep(t_req / duration_s);
@@ -556,7 +555,7 @@ impl Exec {
             }
             (Phase::Follow { bone, s, .. }, Pending::Follow { s: s_req, cursor }) => {
                 let s = s + scale * (s_req - s);
-                let Some(p) = active[bone_index(bone)].as_deref() else {
+                let Some(p) = active[bone.index()].as_deref() else {
                     return false;
                 };
                 if s >= p.trajectory.duration_s() {
@@ -622,7 +621,7 @@ impl Exec {
             .iter()
             .skip_while(|b| **b != done)
             .nth(1)
-            .and_then(|b| active[bone_index(*b)].as_deref().map(|p| (*b, p)));
+            .and_then(|b| active[b.index()].as_deref().map(|p| (*b, p)));
         match next {
             Some((bone, p)) => {
                 self.phase = transfer(bone, q_now, 0.0, &p.trajectory.start_joints(), arm, cfg);

@@ -13,7 +13,6 @@
 use safety::{BoneMotionLimits, BoneMotionStatus};
 
 use super::Controller;
-use super::cycle::bone_index;
 use crate::modes::{Event, Mode, Outcome as ModeOutcome, RegistrationHazard};
 use crate::registration_intake::{IntakeEvent, RegistrationSource};
 use crate::telemetry::Note;
@@ -72,7 +71,7 @@ impl Controller {
                         .note(now_ns, Note::RegistrationPublisherChanged, bone.name(), pid);
                 }
                 IntakeEvent::Rejected { bone, why } => {
-                    let i = bone_index(bone) as f64;
+                    let i = bone.index() as f64;
                     self.log
                         .note(now_ns, Note::RegistrationRejected, why.code(), i);
                     if job {
@@ -104,7 +103,7 @@ impl Controller {
         for i in 0..self.order.len() {
             let bone = self.order[i];
             let id = self.intake.slot(bone).latest.map(|r| r.id);
-            if self.bone_motion.register(bone_index(bone), id) {
+            if self.bone_motion.register(bone.index(), id) {
                 let value = id.unwrap_or(0) as f64;
                 self.log
                     .note(now_ns, Note::BoneMonitorReference, bone.name(), value);
@@ -119,7 +118,7 @@ impl Controller {
         while self.recycle.room_for_planned()
             && let Ok(p) = self.inbox.try_recv()
         {
-            let i = bone_index(p.bone);
+            let i = p.bone.index();
             let id = p.registration_id as f64;
             self.log
                 .note(now_ns, Note::TrajectoryPlanned, p.bone.name(), id);
@@ -136,7 +135,7 @@ impl Controller {
         self.intake.all_usable()
             && self.modes.awaiting_acceptance().is_none()
             && self.order.iter().all(|b| {
-                let i = bone_index(*b);
+                let i = b.index();
                 let slot = self.intake.slot(*b);
                 bone_ready(
                     slot.latest.map(|r| r.id),

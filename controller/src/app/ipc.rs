@@ -36,7 +36,6 @@ use wire::ipc::{Liveness, LivenessMonitor, Subscriber, monotonic_ns};
 use wire::{Bone, ModelId, RegistrationMsg};
 
 use super::AppError;
-use super::cycle::bone_index;
 use super::job::{BonePlan, PlannedBone, plan_bone};
 use crate::kinematics::Puma560;
 use crate::registration_intake::{LinkStatus, RegistrationSource, VERDICT_MAX_AGE_NS};
@@ -85,7 +84,7 @@ impl LinkBoard {
 
     /// The verdict on `bone` as seen at `now_ns` (`CLOCK_MONOTONIC`).
     pub fn link_at(&self, bone: Bone, now_ns: u64) -> LinkStatus {
-        let i = bone_index(bone);
+        let i = bone.index();
         let written = self.written_ns[i].load(Ordering::Acquire);
         LinkStatus {
             alive: self.alive[i].load(Ordering::Acquire),
@@ -100,7 +99,7 @@ impl LinkBoard {
 
     /// Writes a verdict on `bone`, stamped `written_ns` (`CLOCK_MONOTONIC`).
     pub fn set(&self, bone: Bone, alive: bool, heartbeat_age_ns: u64, written_ns: u64) {
-        let i = bone_index(bone);
+        let i = bone.index();
         self.heartbeat_age_ns[i].store(heartbeat_age_ns, Ordering::Release);
         self.alive[i].store(alive, Ordering::Release);
         self.written_ns[i].store(written_ns.max(1), Ordering::Release);
@@ -145,7 +144,7 @@ impl IpcRegistrations {
 
 impl RegistrationSource for IpcRegistrations {
     fn poll(&mut self, bone: Bone) -> Option<RegistrationMsg> {
-        let rx = self.inbox[bone_index(bone)].as_ref()?;
+        let rx = self.inbox[bone.index()].as_ref()?;
         let mut latest = None;
         while let Ok(m) = rx.try_recv() {
             latest = Some(m);
@@ -210,7 +209,7 @@ pub fn spawn_background(
     let mut bones = Vec::new();
     for p in &plans {
         let (tx, rx) = bounded::<RegistrationMsg>(RELAY_CAPACITY);
-        inbox[bone_index(p.bone())] = Some(rx);
+        inbox[p.bone().index()] = Some(rx);
         bones.push((p.bone(), p.models.clone(), tx));
     }
     let source = IpcRegistrations::new(inbox, board.clone());

@@ -84,10 +84,7 @@ impl BonePlan {
 
     /// The bone.
     pub fn bone(&self) -> Bone {
-        match self.plan.bone {
-            crate::plan::Bone::Femur => Bone::Femur,
-            crate::plan::Bone::Tibia => Bone::Tibia,
-        }
+        self.plan.bone
     }
 }
 

@@ -18,7 +18,6 @@ use wire::Bone;
 
 use super::Controller;
 use super::ControllerConfig;
-use super::cycle::bone_index;
 use super::exec::Exec;
 use super::job::PlannedBone;
 use super::jog_shape::shape_jog_step;
@@ -109,7 +108,7 @@ pub(super) fn job_setpoint<'a>(
         };
     };
     let constraint = r.plane.filter(|_| r.in_material).and_then(|k| {
-        active[bone_index(r.bone)]
+        active[r.bone.index()]
             .as_deref()
             .and_then(|p| p.constraints.get(k))
     });
@@ -160,7 +159,7 @@ impl Controller {
         // the gate keeps the burr out of them outside their planned cuts.
         let mut bone_volumes = [None; safety::MAX_BONES];
         for (slot, b) in bone_volumes.iter_mut().zip(self.order.iter()) {
-            let i = bone_index(*b);
+            let i = b.index();
             *slot = self.active[i]
                 .as_deref()
                 .or(self.planned[i].as_deref())
@@ -291,12 +290,12 @@ impl Controller {
     /// The plane in-plane jog is confined to: the one being cut, else the first planned one.
     pub(super) fn jog_plane(&self) -> Option<&CutConstraint> {
         if let Some((bone, plane, _, _)) = self.exec.progress() {
-            return self.active[bone_index(bone)]
+            return self.active[bone.index()]
                 .as_deref()
                 .and_then(|p| p.constraints.get(plane));
         }
         self.order.iter().find_map(|b| {
-            let i = bone_index(*b);
+            let i = b.index();
             self.active[i]
                 .as_deref()
                 .or(self.planned[i].as_deref())
@@ -319,7 +318,7 @@ impl Controller {
             age_cycles: (slot.heartbeat_age_ns / period_ns.max(1)).min(u64::from(u32::MAX)) as u32,
             publisher_alive: slot.alive,
             id: r.id,
-            bone: bone_index(bone) as u8,
+            bone: bone.index() as u8,
             robot_from_ct: r.robot_from_ct.to_homogeneous(),
             rms_m: r.rms_m,
             weakest_constraint: r.weakest_constraint,

@@ -22,7 +22,7 @@ mod tests;
 mod types;
 
 pub use types::{
-    BoneName, Cause, Event, HardwareFault, JogMode, LoopPause, Mode, OperatorCommand, Outcome,
+    Cause, Event, HardwareFault, JogMode, LoopPause, Mode, OperatorCommand, Outcome,
     PauseCause, Refusal, RegistrationHazard, ShutdownCause, StopReason, Transition,
 };
 
@@ -159,9 +159,9 @@ impl ModeMachine {
                 }
                 match self.mode {
                     Mode::Executing => {
-                        self.go(Mode::Paused, Cause::Registration(BoneName(bone), hazard))
+                        self.go(Mode::Paused, Cause::Registration(bone, hazard))
                     }
-                    Mode::Ready => self.go(Mode::Idle, Cause::Registration(BoneName(bone), hazard)),
+                    Mode::Ready => self.go(Mode::Idle, Cause::Registration(bone, hazard)),
                     Mode::Boot
                     | Mode::Idle
                     | Mode::Paused

@@ -230,7 +230,7 @@ fn pause_causes_have_the_codes_of_stats_json() {
     let of = |c: Cause| PauseCause::of(&c).code();
     assert_eq!(of(Cause::Operator(Op::Pause)), "operator");
     assert_eq!(of(Cause::Operator(Op::JogOff)), "operator");
-    let bone = BoneName(Bone::Tibia);
+    let bone = Bone::Tibia;
     assert_eq!(
         of(Cause::Registration(bone, RegistrationHazard::PublisherLost)),
         "registration_publisher_lost"

@@ -211,7 +211,7 @@ pub enum Cause {
     /// A registration is missing or no longer valid.
     RegistrationMissing,
     /// A registration hazard on a bone.
-    Registration(BoneName, RegistrationHazard),
+    Registration(Bone, RegistrationHazard),
     /// An operator command.
     Operator(OperatorCommand),
     /// A gate stop with its reason (serialised as the reason's code).
@@ -327,16 +327,6 @@ impl HardwareFault {
             HardwareFault::Robot => "robot_link_fault",
             HardwareFault::ForceSensor => "force_sensor_fault",
         }
-    }
-}
-
-/// A bone name that serialises as its lower-case name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct BoneName(pub Bone);
-
-impl Serialize for BoneName {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_str(self.0.name())
     }
 }
 

@@ -1,5 +1,6 @@
 //! The command line (a public contract: keep these names).
 
+use registration::wire::Bone;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
@@ -48,7 +49,7 @@ pub struct PrepareArgs {
 pub struct SyntheticArgs {
     /// Which bone.
     #[arg(long, value_enum)]
-    pub bone: BoneArg,
+    pub bone: Bone,
     /// Output directory (created).
     #[arg(long)]
     pub out: PathBuf,
@@ -96,15 +97,6 @@ pub enum SpaceArg {
     Lps,
     /// Right-anterior-superior.
     Ras,
-}
-
-/// Bone of `--publish`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum BoneArg {
-    /// Distal femur.
-    Femur,
-    /// Proximal tibia.
-    Tibia,
 }
 
 /// Restart scheme.
@@ -249,7 +241,7 @@ pub struct PublishArgs {
     pub service: String,
     /// Which bone (default: from the model's file name, which must then say femur or tibia).
     #[arg(long, value_enum)]
-    pub bone: Option<BoneArg>,
+    pub bone: Option<Bone>,
     /// Heartbeat rate while publishing, Hz.
     #[arg(long, default_value_t = registration::ipc::DEFAULT_HEARTBEAT_HZ)]
     pub heartbeat_hz: f64,
@@ -363,7 +355,7 @@ pub struct ExperimentArgs {
     pub model: Option<PathBuf>,
     /// The bone of --model (default: from its file name).
     #[arg(long, value_enum)]
-    pub bone: Option<BoneArg>,
+    pub bone: Option<Bone>,
     /// Trials per cell (0: the paper's 20 for Table 2, 10 for Tables 3–4, 40 for success).
     #[arg(long, default_value_t = 0)]
     pub trials: usize,
@@ -502,31 +494,21 @@ impl JudgeArgs {
     }
 }
 
-impl BoneArg {
-    /// The wire bone.
-    pub fn bone(self) -> registration::wire::Bone {
-        match self {
-            BoneArg::Femur => registration::wire::Bone::Femur,
-            BoneArg::Tibia => registration::wire::Bone::Tibia,
-        }
-    }
-}
-
 /// The bone named by `arg`, or by the file name.
 pub fn bone_of(
-    arg: Option<BoneArg>,
+    arg: Option<Bone>,
     path: &std::path::Path,
-) -> Result<registration::wire::Bone, registration::Error> {
+) -> Result<Bone, registration::Error> {
     if let Some(b) = arg {
-        return Ok(b.bone());
+        return Ok(b);
     }
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().to_lowercase())
         .unwrap_or_default();
     match (name.contains("femur"), name.contains("tibia")) {
-        (true, false) => Ok(registration::wire::Bone::Femur),
-        (false, true) => Ok(registration::wire::Bone::Tibia),
+        (true, false) => Ok(Bone::Femur),
+        (false, true) => Ok(Bone::Tibia),
         _ => Err(registration::Error::Usage(format!(
             "cannot tell the bone from '{}': give --bone femur|tibia",
             path.display()

@@ -81,7 +81,7 @@ pub(crate) fn publish_bone(p: &PublishArgs, model: &Path) -> Result<Option<Bone>
     Ok(if p.publish {
         Some(bone_of(p.bone, model)?)
     } else {
-        p.bone.map(|b| b.bone())
+        p.bone
     })
 }
 

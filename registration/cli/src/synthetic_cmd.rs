@@ -27,7 +27,7 @@ pub fn robot_from_ct() -> Isometry3<f64> {
 
 /// Runs the subcommand.
 pub fn run(a: &SyntheticArgs) -> Result<(), Error> {
-    let bone = a.bone.bone();
+    let bone = a.bone;
     let b = synthetic::bone(bone);
     std::fs::create_dir_all(&a.out).map_err(|e| Error::Io {
         path: a.out.clone(),

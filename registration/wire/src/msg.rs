@@ -110,6 +110,14 @@ impl Bone {
     }
 }
 
+impl core::str::FromStr for Bone {
+    type Err = String;
+    /// The lower-case name, with a message naming both for anything else.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Bone::from_name(s).ok_or_else(|| format!("unknown bone '{s}' (expected femur or tibia)"))
+    }
+}
+
 impl core::fmt::Display for Bone {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.write_str(self.name())

@@ -25,24 +25,8 @@ use std::path::PathBuf;
 
 use nalgebra::{Isometry3, Point2, Point3, Unit, Vector3};
 
-/// The bone a plan cuts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Bone {
-    /// Distal femur.
-    Femur,
-    /// Proximal tibia.
-    Tibia,
-}
-
-impl Bone {
-    /// `"femur"` or `"tibia"`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Bone::Femur => "femur",
-            Bone::Tibia => "tibia",
-        }
-    }
-}
+/// The bone a plan cuts: the workspace's one bone type.
+pub use wire::Bone;
 
 /// Which resection a plane is; the validation of chamfer angles uses it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
