@@ -8,11 +8,11 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Point3;
 use sim::bone::mesh::{ScalarGrid, bone_surface};
 use sim::bone::slices::{SliceParams, slice_model};
-use sim::bone::{Bone, BoneKind, BoneShape};
+use sim::bone::{Anatomy, Bone, BoneShape};
 
 /// The nodes of a 1.5 mm grid over the bone's bounds, in voxelisation order: the same mix of
 /// near and far points as the cutting simulator's 0.5 mm voxelisation, 27 times fewer.
-fn grid_points(bone: &Bone) -> Vec<Point3<f64>> {
+fn grid_points(bone: &Anatomy) -> Vec<Point3<f64>> {
     let (lo, hi) = bone.bounds_m();
     let h = 1.5e-3;
     let n = |a: f64, b: f64| ((b - a) / h) as usize + 1;
@@ -28,8 +28,8 @@ fn grid_points(bone: &Bone) -> Vec<Point3<f64>> {
 }
 
 fn bench(c: &mut Criterion) {
-    for kind in [BoneKind::Femur, BoneKind::Tibia] {
-        let bone = Bone::adult(kind);
+    for kind in [Bone::Femur, Bone::Tibia] {
+        let bone = Anatomy::adult(kind);
         let points = grid_points(&bone);
         let mut g = c.benchmark_group(format!("{}_sdf", kind.name()));
         g.throughput(Throughput::Elements(points.len() as u64));

@@ -235,7 +235,7 @@ fn bench(c: &mut Criterion) {
     });
     g.bench_function("clone_bone", |b| b.iter(|| pristine.bones()[0].clone()));
     // The synthetic femur at 0.5 mm (its SDF is a smooth union of some 40 primitives).
-    let femur = sim::bone::Bone::adult(sim::bone::BoneKind::Femur);
+    let femur = sim::bone::Anatomy::adult(sim::bone::Bone::Femur);
     let (min_ct, max_ct) = sim::bone::BoneShape::bounds_m(&femur);
     let femur_bounds = Bounds { min_ct, max_ct };
     let femur_sdf = |p: &Point3<f64>| sim::bone::BoneShape::sdf_m(&femur, p);
@@ -307,13 +307,10 @@ fn plan_paths(plan: &controller::plan::Plan) -> Vec<Isometry3<f64>> {
 }
 
 fn tka(c: &mut Criterion) {
-    use sim::bone::{Bone as Shape, BoneKind};
+    use sim::bone::{Anatomy as Shape, Bone};
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/plans");
     let mut runs = Vec::new();
-    for (file, kind) in [
-        ("femur.toml", BoneKind::Femur),
-        ("tibia.toml", BoneKind::Tibia),
-    ] {
+    for (file, kind) in [("femur.toml", Bone::Femur), ("tibia.toml", Bone::Tibia)] {
         let plan = controller::plan::Plan::load(root.join(file)).unwrap();
         let bone = VoxelBone::for_plan(
             &Shape::adult(kind),

@@ -10,7 +10,7 @@ use registration::restarts::Restarts;
 use registration::verdict::Criteria;
 use sim::basin::cases::errors;
 use sim::basin::{CaseConfig, run_ours, write_cases};
-use sim::bone::{BoneKind, BoneShape, Tibia};
+use sim::bone::{Bone, BoneShape, Tibia};
 use sim::digitizer::cartilage::is_articular;
 use sim::digitizer::{Cartilage, Digitizer, DigitizerConfig};
 
@@ -50,7 +50,7 @@ fn cartilage_moves_a_share_of_the_articular_points_out_by_0_2_to_1_mm_and_nothin
     let articular: Vec<usize> = (0..400)
         .filter(|i| {
             !b.outliers.contains(i)
-                && is_articular(BoneKind::Tibia, &b.surface_ct_m[*i], b.point_regions[*i])
+                && is_articular(Bone::Tibia, &b.surface_ct_m[*i], b.point_regions[*i])
         })
         .collect();
     assert!(articular.len() > 50, "{}", articular.len());
@@ -80,7 +80,7 @@ fn a_small_case_set_is_written_registered_and_scored() {
     let dir = std::env::temp_dir().join(format!("tka-sim-basin-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let config = CaseConfig {
-        bones: vec![BoneKind::Tibia],
+        bones: vec![Bone::Tibia],
         points: vec![60],
         data_sets: 1,
         starts: 1,

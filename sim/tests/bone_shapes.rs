@@ -2,14 +2,15 @@
 //! accessibility regions, landmarks and fiducials, and the model files.
 
 use nalgebra::{Point3, Vector3};
+use sim::bone::BoneRegions;
 use sim::bone::mesh::{TriMesh, bone_surface, region_areas};
 use sim::bone::slices::{SliceModel, SliceParams, slice_model};
 use sim::bone::{
-    Bone, BoneKind, BoneShape, Femur, FemurParams, Side, Tibia, TibiaParams, io, region,
+    Anatomy, Bone, BoneShape, Femur, FemurParams, Side, Tibia, TibiaParams, io, region,
     tetrahedrality,
 };
 
-const KINDS: [BoneKind; 2] = [BoneKind::Femur, BoneKind::Tibia];
+const KINDS: [Bone; 2] = [Bone::Femur, Bone::Tibia];
 
 /// A small deterministic generator for test points (xorshift64, uniform in [0, 1)).
 struct Xorshift(u64);
@@ -92,15 +93,15 @@ fn adult_bones_have_adult_size_in_the_ct_frame() {
 fn sdf_signs_bounds_and_lipschitz() {
     let mut rng = Xorshift(0x1234_5678_9abc_def1);
     for kind in KINDS {
-        let bone = Bone::adult(kind);
+        let bone = Anatomy::adult(kind);
         let (lo, hi) = bone.bounds_m();
         // Inside points: the middle of the joint surface and of the shaft.
         let inside = match kind {
-            BoneKind::Femur => [
+            Bone::Femur => [
                 Point3::new(-0.022, -0.005, 0.015),
                 Point3::new(0.0, 0.0, 0.07),
             ],
-            BoneKind::Tibia => [Point3::new(-0.02, 0.0, -0.01), Point3::new(0.0, 0.0, -0.07)],
+            Bone::Tibia => [Point3::new(-0.02, 0.0, -0.01), Point3::new(0.0, 0.0, -0.07)],
         };
         for p in inside {
             assert!(
@@ -137,7 +138,7 @@ fn sdf_signs_bounds_and_lipschitz() {
 }
 
 /// Percentiles of |∇sdf| over the bone surface (the mesh vertices outside the scan's end).
-fn gradient_norms(bone: &Bone) -> Vec<f64> {
+fn gradient_norms(bone: &Anatomy) -> Vec<f64> {
     let mesh = bone_surface(bone, 1e-3);
     let mut norms: Vec<f64> = mesh
         .vertices
@@ -155,7 +156,7 @@ fn gradient_is_unit_on_the_surface_away_from_blends() {
     // convex combination of two unit gradients, shorter where they part most (a concave crease
     // of ~90° gives 0.7). The figures are in docs/bones.md.
     for kind in KINDS {
-        let norms = gradient_norms(&Bone::adult(kind));
+        let norms = gradient_norms(&Anatomy::adult(kind));
         let at = |q: f64| norms[((norms.len() - 1) as f64 * q) as usize];
         // (Central differences of 1 µm overstate |∇| by up to ~h²/r² on tight curvature.)
         let max = norms[norms.len() - 1];
@@ -168,7 +169,7 @@ fn gradient_is_unit_on_the_surface_away_from_blends() {
         );
         assert!(at(0.5) >= 0.95, "{kind}: median |grad| {}", at(0.5));
         // Near the surface too: 1 mm inside and outside.
-        let bone = Bone::adult(kind);
+        let bone = Anatomy::adult(kind);
         for v in bone_surface(&bone, 2e-3)
             .vertices
             .iter()
@@ -189,7 +190,7 @@ fn gradient_is_unit_on_the_surface_away_from_blends() {
 #[test]
 fn surface_mesh_is_watertight_and_on_the_surface() {
     for kind in KINDS {
-        let bone = Bone::adult(kind);
+        let bone = Anatomy::adult(kind);
         let mesh = bone_surface(&bone, 1e-3);
         assert!(mesh.is_watertight(), "{kind}: mesh not watertight");
         assert!(
@@ -220,7 +221,7 @@ fn surface_mesh_is_watertight_and_on_the_surface() {
     }
 }
 
-fn check_slice_model(kind: BoneKind, bone: &Bone, model: &SliceModel) {
+fn check_slice_model(kind: Bone, bone: &Anatomy, model: &SliceModel) {
     let n = model.points.len();
     assert!(
         (8_000..20_000).contains(&n),
@@ -267,10 +268,10 @@ fn check_slice_model(kind: BoneKind, bone: &Bone, model: &SliceModel) {
 #[test]
 fn slice_model_is_the_papers_ct_model() {
     for kind in KINDS {
-        let bone = Bone::adult(kind);
+        let bone = Anatomy::adult(kind);
         let model = slice_model(&bone, &SliceParams::default());
         check_slice_model(kind, &bone, &model);
-        if kind == BoneKind::Femur {
+        if kind == Bone::Femur {
             // Slices from 1 mm to 78 mm, as the paper's 78 slices of the distal femur.
             assert_eq!(model.slice_z_m.len(), 78);
             assert!((model.slice_z_m[0] - 1e-3).abs() < 1e-12);
@@ -338,7 +339,7 @@ fn femur_regions_split_accessible_from_posterior() {
 #[test]
 fn landmarks_are_accessible_on_the_surface_and_three_dimensional() {
     for kind in KINDS {
-        let bone = Bone::adult(kind);
+        let bone = Anatomy::adult(kind);
         let lm = bone.landmarks();
         for l in lm {
             assert!(
@@ -426,7 +427,7 @@ fn model_files_round_trip_and_are_deterministic() {
 
     let dir = std::env::temp_dir().join(format!("tka-sim-bone-files-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let bone = Bone::adult(BoneKind::Tibia);
+    let bone = Anatomy::adult(Bone::Tibia);
     let model = slice_model(&bone, &SliceParams::default());
     let mesh = bone_surface(&bone, 1.5e-3);
     let comments = vec!["test".to_string()];

@@ -515,9 +515,9 @@ fn an_overcut_near_the_edge_is_measured_from_the_nearest_plane() {
 
 #[test]
 fn the_distal_cut_of_the_synthetic_femur() {
-    use sim::bone::{Bone as Shape, BoneKind};
+    use sim::bone::{Anatomy as Shape, Bone};
     // The distal resection 9 mm above the most distal point (z = 0), normal distal (−z).
-    let femur = Shape::adult(BoneKind::Femur);
+    let femur = Shape::adult(Bone::Femur);
     let z_cut = 9e-3;
     let plane = CutPlane::new(
         "distal",
@@ -670,11 +670,11 @@ fn a_fast_end_mill_does_not_tunnel_through_a_thin_wall() {
 
 #[test]
 fn the_femur_plan_maps_onto_the_cutting_records() {
-    use sim::bone::{Bone as Shape, BoneKind};
+    use sim::bone::{Anatomy as Shape, Bone};
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/plans/femur.toml");
     let plan = controller::plan::Plan::load(&path).unwrap();
     assert_eq!(Cutter::from(&plan.tool), Cutter::Ball { radius_m: 3e-3 });
-    let femur = Shape::adult(BoneKind::Femur);
+    let femur = Shape::adult(Bone::Femur);
     let mut world = World::with_cutter(Cutter::from(&plan.tool), ForceParams::default());
     world.add_bone(
         VoxelBone::for_plan(

@@ -5,7 +5,7 @@ use std::process::Command;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use sim::bone::mesh::{bone_surface, region_areas};
-use sim::bone::{Bone, BoneError, BoneKind, BoneShape, Femur, Tibia, region};
+use sim::bone::{Anatomy, Bone, BoneError, BoneShape, Femur, Tibia, region};
 use sim::digitizer::{
     CHI3_95, DigitizedCase, Digitizer, DigitizerConfig, plan_placement, read_pose, write_case,
 };
@@ -386,11 +386,11 @@ fn bad_poses_and_parameters_are_refused_with_their_name() {
 
 #[test]
 fn default_pose_puts_both_bones_in_front_of_the_arm() {
-    for kind in [BoneKind::Femur, BoneKind::Tibia] {
+    for kind in [Bone::Femur, Bone::Tibia] {
         let plan = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
             .join(format!("../data/plans/{}.toml", kind.name()));
         let pose = plan_placement(&plan).unwrap();
-        let bone = Bone::adult(kind);
+        let bone = Anatomy::adult(kind);
         for l in bone.landmarks() {
             let p = pose * l.point_m;
             assert!(

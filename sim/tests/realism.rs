@@ -8,7 +8,7 @@
 use controller::kinematics::Puma560;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use sim::arm::{deflect, take_up_backlash};
-use sim::bone::{BoneKind, BoneShape, Femur};
+use sim::bone::{Bone, BoneShape, Femur};
 use sim::digitizer::cartilage::{CartilageLayer, is_articular};
 use sim::digitizer::{Digitizer, DigitizerConfig};
 use sim::realism::WorldErrors;
@@ -51,7 +51,7 @@ fn the_cartilage_layer_puts_most_articular_points_half_a_millimetre_to_two_off_t
     let articular: Vec<usize> = (0..400)
         .filter(|i| {
             !b.outliers.contains(i)
-                && is_articular(BoneKind::Femur, &b.surface_ct_m[*i], b.point_regions[*i])
+                && is_articular(Bone::Femur, &b.surface_ct_m[*i], b.point_regions[*i])
         })
         .collect();
     assert!(articular.len() > 80, "{}", articular.len());

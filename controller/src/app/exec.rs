@@ -372,13 +372,14 @@ impl Exec {
                 let (q, _) = mv.sample(t_req);
                 self.pending = Pending::Transfer { t: t_req };
                 // Where it leads: the start, or the layer a replanned trajectory is joined at.
-                let (plane, layer) = active[bone.index()]
-                    .as_deref()
-                    .filter(|_| s > 0.0)
-                    .map_or((0, 0), |p| {
-                        let g = p.trajectory.sample(&mut Cursor::default(), s);
-                        (g.plane, g.layer)
-                    });
+                let (plane, layer) =
+                    active[bone.index()]
+                        .as_deref()
+                        .filter(|_| s > 0.0)
+                        .map_or((0, 0), |p| {
+                            let g = p.trajectory.sample(&mut Cursor::default(), s);
+                            (g.plane, g.layer)
+                        });
                 self.position = Some(Position {
                     bone,
                     plane,

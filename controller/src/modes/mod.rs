@@ -22,8 +22,8 @@ mod tests;
 mod types;
 
 pub use types::{
-    Cause, Event, HardwareFault, JogMode, LoopPause, Mode, OperatorCommand, Outcome,
-    PauseCause, Refusal, RegistrationHazard, ShutdownCause, StopReason, Transition,
+    Cause, Event, HardwareFault, JogMode, LoopPause, Mode, OperatorCommand, Outcome, PauseCause,
+    Refusal, RegistrationHazard, ShutdownCause, StopReason, Transition,
 };
 
 use wire::Bone;
@@ -158,9 +158,7 @@ impl ModeMachine {
                     self.awaiting_acceptance = Some(bone);
                 }
                 match self.mode {
-                    Mode::Executing => {
-                        self.go(Mode::Paused, Cause::Registration(bone, hazard))
-                    }
+                    Mode::Executing => self.go(Mode::Paused, Cause::Registration(bone, hazard)),
                     Mode::Ready => self.go(Mode::Idle, Cause::Registration(bone, hazard)),
                     Mode::Boot
                     | Mode::Idle

@@ -1,7 +1,7 @@
 //! The command line (a public contract: keep these names).
 
-use registration::wire::Bone;
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use registration::wire::Bone;
 use std::path::PathBuf;
 
 /// Registration of a CT bone model to digitized points (Marcacci et al.'s ICP protocol).
@@ -495,10 +495,7 @@ impl JudgeArgs {
 }
 
 /// The bone named by `arg`, or by the file name.
-pub fn bone_of(
-    arg: Option<Bone>,
-    path: &std::path::Path,
-) -> Result<Bone, registration::Error> {
+pub fn bone_of(arg: Option<Bone>, path: &std::path::Path) -> Result<Bone, registration::Error> {
     if let Some(b) = arg {
         return Ok(b);
     }

@@ -27,7 +27,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, UnitSphere};
 use serde::{Deserialize, Serialize};
 
-use crate::bone::{Bone, BoneKind, Side};
+use crate::bone::{Anatomy, Bone, Side};
 use crate::digitizer::{Cartilage, Digitizer, DigitizerConfig, plan_placement};
 use crate::error::Error;
 
@@ -57,7 +57,7 @@ impl ModelFile {
 #[derive(Debug, Clone, PartialEq)]
 pub struct CaseConfig {
     /// Bones.
-    pub bones: Vec<BoneKind>,
+    pub bones: Vec<Bone>,
     /// Points per digitization.
     pub points: Vec<usize>,
     /// Digitizations per bone and point count.
@@ -94,7 +94,7 @@ impl Default for CaseConfig {
     /// points 0.2–1 mm off (cartilage), the STL models.
     fn default() -> Self {
         Self {
-            bones: vec![BoneKind::Femur, BoneKind::Tibia],
+            bones: vec![Bone::Femur, Bone::Tibia],
             points: vec![100, 200],
             data_sets: 20,
             starts: 2,
@@ -135,7 +135,7 @@ pub const POSITION_DEFINITION: &str = "max over targets_ct_mm x of |inverse(esti
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModelEntry {
     /// Which bone.
-    pub bone: BoneKind,
+    pub bone: Bone,
     /// Path relative to the case folder.
     pub file: String,
     /// Success thresholds with this bone's targets.
@@ -150,7 +150,7 @@ pub struct DataSet {
     /// e.g. `femur-200-d03`.
     pub id: String,
     /// Which bone.
-    pub bone: BoneKind,
+    pub bone: Bone,
     /// Digitizer seed.
     pub seed: u64,
     /// Path relative to the case folder.
@@ -195,7 +195,7 @@ pub struct CaseSet {
 
 impl CaseSet {
     /// The model entry of a bone.
-    pub fn model(&self, bone: BoneKind) -> Option<&ModelEntry> {
+    pub fn model(&self, bone: Bone) -> Option<&ModelEntry> {
         self.models.iter().find(|m| m.bone == bone)
     }
 }
@@ -274,7 +274,7 @@ pub fn write_cases(config: &CaseConfig, dir: &Path) -> Result<CaseSet, Error> {
             },
             targets_ct_m: targets,
         });
-        let shape = Bone::with_size(bone, 75e-3, 80e-3, Side::Right);
+        let shape = Anatomy::with_size(bone, 75e-3, 80e-3, Side::Right);
         let digitizer = Digitizer::new(&shape);
         let truth = robot_from_ct.inverse();
         for &points in &config.points {
@@ -408,7 +408,7 @@ struct IndexJson<'a> {
 }
 
 fn write_index(set: &CaseSet, config: &CaseConfig) -> Result<(), Error> {
-    let model = |b: BoneKind| set.model(b).ok_or_else(|| Error::Setup("no model".into()));
+    let model = |b: Bone| set.model(b).ok_or_else(|| Error::Setup("no model".into()));
     let first = set
         .models
         .first()

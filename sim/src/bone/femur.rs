@@ -14,7 +14,7 @@ use super::sdf::smin;
 use super::sdf::{
     Capsule, Frame, Profile2, RoundCone, Sphere, extrude_rounded, min_lazy, smax, smin_lazy,
 };
-use super::{BoneKind, BoneShape, Design, END_MARGIN_M, Landmark, Side, project_design, region};
+use super::{Bone, BoneShape, Design, END_MARGIN_M, Landmark, Side, project_design, region};
 
 /// Epicondylar width of the nominal design, millimetres (measured by the tests).
 const NOMINAL_WIDTH_MM: f64 = 78.5;
@@ -301,8 +301,8 @@ pub(crate) fn design_normal(f: &dyn Fn(&Vector3<f64>) -> f64, q: &Vector3<f64>) 
 }
 
 impl BoneShape for Femur {
-    fn kind(&self) -> BoneKind {
-        BoneKind::Femur
+    fn kind(&self) -> Bone {
+        Bone::Femur
     }
 
     #[inline]

@@ -48,34 +48,30 @@ pub mod region {
     pub const FEMUR_POSTERIOR: u8 = 4;
 }
 
-/// Which bone.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum BoneKind {
-    /// Distal femur.
-    Femur,
-    /// Proximal tibia.
-    Tibia,
+/// Which bone: the workspace's one bone type ([`wire::Bone`]), with the simulator's anatomy
+/// (its surface regions) in [`BoneRegions`].
+pub use wire::Bone;
+
+/// The anatomical regions of a bone, as the simulator's models label their surface.
+pub trait BoneRegions {
+    /// The region codes of this bone that count as bone surface, in order.
+    fn region_codes(self) -> &'static [u8];
+    /// A short name of one of this bone's region codes (`"?"` for an unknown code).
+    fn region_name(self, code: u8) -> &'static str;
+    /// The regions accessible during surgery (what the digitizer samples by default).
+    fn accessible_regions(self) -> &'static [u8];
 }
 
-impl BoneKind {
-    /// Lower-case name as used on the command line and in files.
-    pub fn name(self) -> &'static str {
-        match self {
-            BoneKind::Femur => "femur",
-            BoneKind::Tibia => "tibia",
-        }
-    }
-
+impl BoneRegions for Bone {
     /// The region codes of this bone that count as bone surface, in order.
-    pub fn region_codes(self) -> &'static [u8] {
+    fn region_codes(self) -> &'static [u8] {
         match self {
-            BoneKind::Femur => &[
+            Bone::Femur => &[
                 region::FEMUR_DISTAL_ANTERIOR,
                 region::FEMUR_SIDES,
                 region::FEMUR_POSTERIOR,
             ],
-            BoneKind::Tibia => &[
+            Bone::Tibia => &[
                 region::TIBIA_A,
                 region::TIBIA_B,
                 region::TIBIA_C,
@@ -85,43 +81,26 @@ impl BoneKind {
     }
 
     /// A short name of one of this bone's region codes (`"?"` for an unknown code).
-    pub fn region_name(self, code: u8) -> &'static str {
+    fn region_name(self, code: u8) -> &'static str {
         match (self, code) {
             (_, region::NONE) => "none (end of scan)",
-            (BoneKind::Femur, region::FEMUR_DISTAL_ANTERIOR) => "distal/anterior",
-            (BoneKind::Femur, region::FEMUR_SIDES) => "medial/lateral sides",
-            (BoneKind::Femur, region::FEMUR_POSTERIOR) => "posterior compartment, proximal shaft",
-            (BoneKind::Tibia, region::TIBIA_A) => "A: plateau and anterior face",
-            (BoneKind::Tibia, region::TIBIA_B) => "B: medial side",
-            (BoneKind::Tibia, region::TIBIA_C) => "C: lateral side",
-            (BoneKind::Tibia, region::TIBIA_D) => "D: posterior and shaft",
+            (Bone::Femur, region::FEMUR_DISTAL_ANTERIOR) => "distal/anterior",
+            (Bone::Femur, region::FEMUR_SIDES) => "medial/lateral sides",
+            (Bone::Femur, region::FEMUR_POSTERIOR) => "posterior compartment, proximal shaft",
+            (Bone::Tibia, region::TIBIA_A) => "A: plateau and anterior face",
+            (Bone::Tibia, region::TIBIA_B) => "B: medial side",
+            (Bone::Tibia, region::TIBIA_C) => "C: lateral side",
+            (Bone::Tibia, region::TIBIA_D) => "D: posterior and shaft",
             _ => "?",
         }
     }
 
     /// The regions accessible during surgery (what the digitizer samples by default).
-    pub fn accessible_regions(self) -> &'static [u8] {
+    fn accessible_regions(self) -> &'static [u8] {
         match self {
-            BoneKind::Femur => &[region::FEMUR_DISTAL_ANTERIOR, region::FEMUR_SIDES],
-            BoneKind::Tibia => &[region::TIBIA_A, region::TIBIA_B, region::TIBIA_C],
+            Bone::Femur => &[region::FEMUR_DISTAL_ANTERIOR, region::FEMUR_SIDES],
+            Bone::Tibia => &[region::TIBIA_A, region::TIBIA_B, region::TIBIA_C],
         }
-    }
-}
-
-impl std::str::FromStr for BoneKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "femur" => Ok(BoneKind::Femur),
-            "tibia" => Ok(BoneKind::Tibia),
-            _ => Err(format!("unknown bone '{s}' (expected femur or tibia)")),
-        }
-    }
-}
-
-impl std::fmt::Display for BoneKind {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
     }
 }
 
@@ -160,7 +139,7 @@ pub struct Landmark {
 /// Implementations are immutable after construction; every method is allocation-free.
 pub trait BoneShape {
     /// Which bone this is.
-    fn kind(&self) -> BoneKind;
+    fn kind(&self) -> Bone;
 
     /// Signed distance bound from `p` (CT frame, metres) to the surface, negative inside.
     /// 1-Lipschitz everywhere and the exact distance away from blends, so sphere tracing and
@@ -221,7 +200,7 @@ pub trait BoneShape {
 
 /// A reference to a shape is the same shape (so code can own or borrow its bone).
 impl<T: BoneShape + ?Sized> BoneShape for &T {
-    fn kind(&self) -> BoneKind {
+    fn kind(&self) -> Bone {
         (**self).kind()
     }
     #[inline]
@@ -247,31 +226,31 @@ impl<T: BoneShape + ?Sized> BoneShape for &T {
 // SDF evaluation.
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
-pub enum Bone {
+pub enum Anatomy {
     /// A distal femur.
     Femur(Femur),
     /// A proximal tibia.
     Tibia(Tibia),
 }
 
-impl Bone {
+impl Anatomy {
     /// The adult model of the given bone, right knee.
-    pub fn adult(kind: BoneKind) -> Self {
+    pub fn adult(kind: Bone) -> Self {
         match kind {
-            BoneKind::Femur => Bone::Femur(Femur::adult()),
-            BoneKind::Tibia => Bone::Tibia(Tibia::adult()),
+            Bone::Femur => Anatomy::Femur(Femur::adult()),
+            Bone::Tibia => Anatomy::Tibia(Tibia::adult()),
         }
     }
 
     /// A bone of the given kind, width (femur: epicondylar; tibia: plateau), length and side.
-    pub fn with_size(kind: BoneKind, width_m: f64, length_m: f64, side: Side) -> Self {
+    pub fn with_size(kind: Bone, width_m: f64, length_m: f64, side: Side) -> Self {
         match kind {
-            BoneKind::Femur => Bone::Femur(Femur::new(FemurParams {
+            Bone::Femur => Anatomy::Femur(Femur::new(FemurParams {
                 epicondylar_width_m: width_m,
                 length_m,
                 side,
             })),
-            BoneKind::Tibia => Bone::Tibia(Tibia::new(TibiaParams {
+            Bone::Tibia => Anatomy::Tibia(Tibia::new(TibiaParams {
                 plateau_width_m: width_m,
                 length_m,
                 side,
@@ -280,42 +259,42 @@ impl Bone {
     }
 }
 
-impl BoneShape for Bone {
-    fn kind(&self) -> BoneKind {
+impl BoneShape for Anatomy {
+    fn kind(&self) -> Bone {
         match self {
-            Bone::Femur(b) => b.kind(),
-            Bone::Tibia(b) => b.kind(),
+            Anatomy::Femur(b) => b.kind(),
+            Anatomy::Tibia(b) => b.kind(),
         }
     }
     #[inline]
     fn sdf_m(&self, p: &Point3<f64>) -> f64 {
         match self {
-            Bone::Femur(b) => b.sdf_m(p),
-            Bone::Tibia(b) => b.sdf_m(p),
+            Anatomy::Femur(b) => b.sdf_m(p),
+            Anatomy::Tibia(b) => b.sdf_m(p),
         }
     }
     fn bounds_m(&self) -> (Point3<f64>, Point3<f64>) {
         match self {
-            Bone::Femur(b) => b.bounds_m(),
-            Bone::Tibia(b) => b.bounds_m(),
+            Anatomy::Femur(b) => b.bounds_m(),
+            Anatomy::Tibia(b) => b.bounds_m(),
         }
     }
     fn region(&self, p: &Point3<f64>) -> u8 {
         match self {
-            Bone::Femur(b) => b.region(p),
-            Bone::Tibia(b) => b.region(p),
+            Anatomy::Femur(b) => b.region(p),
+            Anatomy::Tibia(b) => b.region(p),
         }
     }
     fn landmarks(&self) -> &[Landmark; 4] {
         match self {
-            Bone::Femur(b) => b.landmarks(),
-            Bone::Tibia(b) => b.landmarks(),
+            Anatomy::Femur(b) => b.landmarks(),
+            Anatomy::Tibia(b) => b.landmarks(),
         }
     }
     fn fiducials_m(&self) -> &[Point3<f64>; 5] {
         match self {
-            Bone::Femur(b) => b.fiducials_m(),
-            Bone::Tibia(b) => b.fiducials_m(),
+            Anatomy::Femur(b) => b.fiducials_m(),
+            Anatomy::Tibia(b) => b.fiducials_m(),
         }
     }
 }

@@ -11,7 +11,7 @@ use nalgebra::{Point3, Vector2, Vector3};
 
 use super::femur::design_normal;
 use super::sdf::{Capsule, Frame, Profile2, RoundCone, Sphere, smax, smin, smin_lazy, ssub_lazy};
-use super::{BoneKind, BoneShape, Design, END_MARGIN_M, Landmark, Side, project_design, region};
+use super::{Bone, BoneShape, Design, END_MARGIN_M, Landmark, Side, project_design, region};
 
 /// Plateau width of the nominal design, millimetres (measured by the tests).
 const NOMINAL_WIDTH_MM: f64 = 74.0;
@@ -312,8 +312,8 @@ const ANTERIOR_DEG: f64 = 48.0;
 const SIDE_DEG: f64 = 126.0;
 
 impl BoneShape for Tibia {
-    fn kind(&self) -> BoneKind {
-        BoneKind::Tibia
+    fn kind(&self) -> Bone {
+        Bone::Tibia
     }
 
     #[inline]

@@ -21,7 +21,7 @@
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
-use crate::bone::{BoneKind, region};
+use crate::bone::{Bone, region};
 
 /// Femur: articular below this height (CT frame, metres).
 pub const FEMUR_ARTICULAR_MAX_Z_M: f64 = 35e-3;
@@ -71,12 +71,10 @@ impl Cartilage {
 }
 
 /// Whether a surface point (CT frame) of region `code` lies on an articular surface of `kind`.
-pub fn is_articular(kind: BoneKind, p_ct: &Point3<f64>, code: u8) -> bool {
+pub fn is_articular(kind: Bone, p_ct: &Point3<f64>, code: u8) -> bool {
     match kind {
-        BoneKind::Femur => {
-            code == region::FEMUR_DISTAL_ANTERIOR && p_ct.z <= FEMUR_ARTICULAR_MAX_Z_M
-        }
-        BoneKind::Tibia => code == region::TIBIA_A && p_ct.z >= TIBIA_ARTICULAR_MIN_Z_M,
+        Bone::Femur => code == region::FEMUR_DISTAL_ANTERIOR && p_ct.z <= FEMUR_ARTICULAR_MAX_Z_M,
+        Bone::Tibia => code == region::TIBIA_A && p_ct.z >= TIBIA_ARTICULAR_MIN_Z_M,
     }
 }
 
@@ -116,10 +114,10 @@ impl Default for CartilageLayer {
 
 impl CartilageLayer {
     /// Mean thickness on `kind`, metres.
-    pub fn thickness_m(&self, kind: BoneKind) -> f64 {
+    pub fn thickness_m(&self, kind: Bone) -> f64 {
         1e-3 * match kind {
-            BoneKind::Femur => self.femur_thickness_mm,
-            BoneKind::Tibia => self.tibia_thickness_mm,
+            Bone::Femur => self.femur_thickness_mm,
+            Bone::Tibia => self.tibia_thickness_mm,
         }
     }
 

@@ -18,6 +18,7 @@ mod files;
 pub use cartilage::Cartilage;
 pub use files::{read_pose, write_case};
 
+use crate::bone::BoneRegions;
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -25,7 +26,7 @@ use rand_distr::StandardNormal;
 use tka_lab::digitizer::{DigitizerOptions, Regions, Touchable, gaussian};
 
 use crate::bone::mesh::{TriMesh, bone_surface};
-use crate::bone::{BoneError, BoneKind, BoneShape};
+use crate::bone::{Bone, BoneError, BoneShape};
 
 /// √(χ²₃ at 95%) = 2.795 483 482 915 108: "0.3 mm at 95%" means σ = 0.3 / 2.7955 = 0.1073 mm
 /// per axis. The one definition is the laboratory's digitizer's.
@@ -80,7 +81,7 @@ impl DigitizerConfig {
     }
 
     /// The regions that will be sampled for `kind` (the accessible ones when none are given).
-    pub fn regions_for(&self, kind: BoneKind) -> Vec<u8> {
+    pub fn regions_for(&self, kind: Bone) -> Vec<u8> {
         if self.regions.is_empty() {
             kind.accessible_regions().to_vec()
         } else {
@@ -89,7 +90,7 @@ impl DigitizerConfig {
     }
 
     /// Checks every field; the error names the parameter as on the command line.
-    pub fn validate(&self, kind: BoneKind) -> Result<(), BoneError> {
+    pub fn validate(&self, kind: Bone) -> Result<(), BoneError> {
         let bad = |name, value: f64, reason| {
             Err(BoneError::Parameter {
                 name,
@@ -163,7 +164,7 @@ pub struct DigitizedLandmark {
 #[derive(Debug, Clone, PartialEq)]
 pub struct DigitizedCase {
     /// Which bone.
-    pub bone: BoneKind,
+    pub bone: Bone,
     /// The true pose of the bone.
     pub robot_from_ct: Isometry3<f64>,
     /// The digitized surface points (robot frame, metres): the registration's data.
@@ -235,8 +236,8 @@ impl<B: BoneShape> Digitizer<B> {
         // One stream per bone, so the femur and the tibia of one seed are independent.
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         rng.set_stream(match kind {
-            BoneKind::Femur => 1,
-            BoneKind::Tibia => 2,
+            Bone::Femur => 1,
+            Bone::Tibia => 2,
         });
         let sigma = config.sigma_m();
 
@@ -320,8 +321,8 @@ impl<B: BoneShape> Digitizer<B> {
         let kind = self.bone.kind();
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         rng.set_stream(match kind {
-            BoneKind::Femur => 3,
-            BoneKind::Tibia => 4,
+            Bone::Femur => 3,
+            Bone::Tibia => 4,
         });
         let mut candidates: Vec<usize> = (0..surface_ct_m.len())
             .filter(|&i| {
@@ -364,8 +365,8 @@ impl<B: BoneShape> Digitizer<B> {
     ) -> Vec<usize> {
         let kind = self.bone.kind();
         let (stream, field_stream) = match kind {
-            BoneKind::Femur => (5, 7),
-            BoneKind::Tibia => (6, 8),
+            Bone::Femur => (5, 7),
+            Bone::Tibia => (6, 8),
         };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(stream);
@@ -454,7 +455,7 @@ pub fn plan_placement(plan: &std::path::Path) -> Result<Isometry3<f64>, BoneErro
 }
 
 /// Regions of `kind` as named in the digitizer's summary (`1,2 (distal/anterior, sides)`).
-pub fn describe_regions(kind: BoneKind, regions: &[u8]) -> String {
+pub fn describe_regions(kind: Bone, regions: &[u8]) -> String {
     let names: Vec<&str> = regions.iter().map(|&r| kind.region_name(r)).collect();
     let codes: Vec<String> = regions.iter().map(u8::to_string).collect();
     format!("{} ({})", codes.join(","), names.join("; "))

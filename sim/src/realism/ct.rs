@@ -102,7 +102,7 @@ pub fn perturb_plan<B: BoneShape>(
 ) -> Result<(PathBuf, PathBuf, ModelErrorStats), Error> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let mut mesh = read_stl_m(surface_model)?;
-    let stream = 0x0c7 + u64::from(bone.kind() == crate::bone::BoneKind::Tibia);
+    let stream = 0x0c7 + u64::from(bone.kind() == crate::bone::Bone::Tibia);
     let stats = perturb_mesh(&mut mesh, bone, cfg, seed, stream);
     let stl = absolute(&dir.join("model_ct.stl"))?;
     crate::bone::io::write_stl(&stl, &mesh).map_err(|e| Error::Setup(e.to_string()))?;
@@ -136,11 +136,11 @@ fn absolute(p: &Path) -> Result<PathBuf, Error> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bone::{Bone, BoneKind};
+    use crate::bone::{Anatomy, Bone};
 
     #[test]
     fn the_offset_has_the_set_rms_and_the_staircase_its_share() {
-        let bone = Bone::adult(BoneKind::Femur);
+        let bone = Anatomy::adult(Bone::Femur);
         let mesh0 = crate::bone::mesh::bone_surface(&bone, 2e-3);
         let cfg = CtModelError {
             enabled: true,

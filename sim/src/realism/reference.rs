@@ -39,12 +39,12 @@ pub fn observed_reference(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bone::{Bone, BoneKind, BoneShape};
+    use crate::bone::{Anatomy, Bone, BoneShape};
     use nalgebra::{Translation3, UnitQuaternion};
 
     #[test]
     fn five_fiducials_give_the_papers_reference_error() {
-        let bone = Bone::adult(BoneKind::Femur);
+        let bone = Anatomy::adult(Bone::Femur);
         let f = bone.fiducials_m();
         let truth = Isometry3::from_parts(
             Translation3::new(0.5, -0.3, 0.4),

@@ -103,7 +103,7 @@ pub struct RecoveryBone {
     /// Its index among the world's bones.
     pub index: usize,
     /// The synthetic bone (the digitizer's surface).
-    pub shape: crate::bone::Bone,
+    pub shape: crate::bone::Anatomy,
     /// Its planned planes (CT frame).
     pub planes: Vec<CutPlane>,
     /// The planned planes' centres (CT frame): where registration errors are measured.

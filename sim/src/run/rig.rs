@@ -10,10 +10,9 @@ use std::path::Path;
 use controller::app::{BonePlan, ControllerConfig};
 use controller::kinematics::Puma560;
 use nalgebra::Isometry3;
-use registration::wire::Bone as WireBone;
 
 use crate::arm::{SimArm, SimArmParams};
-use crate::bone::{Bone, BoneKind};
+use crate::bone::{Anatomy, Bone};
 use crate::cutting::{
     BoneParams, Cutter, ForceParams, MotionScript, SharedWorld, VoxelBone, World,
 };
@@ -27,14 +26,14 @@ pub struct TheatreBone {
     /// Plan and model points.
     pub plan: BonePlan,
     /// The synthetic bone the model was made from.
-    pub shape: Bone,
+    pub shape: Anatomy,
     /// Its voxel grid and the planes' height maps.
     pub voxels: VoxelBone,
 }
 
 impl TheatreBone {
     /// The bone.
-    pub fn bone(&self) -> WireBone {
+    pub fn bone(&self) -> Bone {
         self.plan.bone()
     }
 }
@@ -82,13 +81,6 @@ pub struct Stage {
     pub monitor: SimBoneMonitor,
 }
 
-fn kind_of(bone: WireBone) -> BoneKind {
-    match bone {
-        WireBone::Femur => BoneKind::Femur,
-        WireBone::Tibia => BoneKind::Tibia,
-    }
-}
-
 impl Theatre {
     /// Loads the plans and voxelises their bones.
     pub fn load(
@@ -100,7 +92,7 @@ impl Theatre {
         for f in plan_files {
             let plan = BonePlan::load(f, registration::io::read_model_points)
                 .map_err(|e| Error::Setup(e.to_string()))?;
-            let shape = Bone::adult(kind_of(plan.bone()));
+            let shape = Anatomy::adult(plan.bone());
             let voxels = VoxelBone::for_plan(
                 &shape,
                 &plan.plan,
@@ -132,7 +124,7 @@ impl Theatre {
     }
 
     /// The bone of the job `bone`.
-    pub fn bone(&self, bone: WireBone) -> Option<&TheatreBone> {
+    pub fn bone(&self, bone: Bone) -> Option<&TheatreBone> {
         self.bones.iter().find(|b| b.bone() == bone)
     }
 

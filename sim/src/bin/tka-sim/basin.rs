@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use registration::restarts::Restarts;
 use registration::verdict::Criteria;
 use sim::basin::{CaseConfig, ModelFile, run_ours, summarise, tables, write_cases, write_results};
-use sim::bone::BoneKind;
+use sim::bone::Bone;
 
 /// Restart schemes to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -24,7 +24,7 @@ enum SchemeArg {
 pub struct Args {
     /// Bones.
     #[arg(long, value_delimiter = ',', default_values = ["femur", "tibia"])]
-    bone: Vec<BoneKind>,
+    bone: Vec<Bone>,
     /// Points per digitization.
     #[arg(long, value_delimiter = ',', default_values_t = [100, 200])]
     points: Vec<usize>,

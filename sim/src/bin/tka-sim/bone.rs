@@ -2,19 +2,20 @@
 //! binary PLY with normals and regions — and its marching-cubes surface as binary STL, then
 //! prints what it made: point and slice counts, region shares, landmarks.
 
+use sim::bone::BoneRegions;
 use std::path::PathBuf;
 
 use nalgebra::Point3;
 use sim::bone::mesh::{bone_surface, region_areas};
 use sim::bone::slices::{SliceParams, slice_model};
-use sim::bone::{Bone, BoneError, BoneKind, BoneShape, Side, io, tetrahedrality};
+use sim::bone::{Anatomy, Bone, BoneError, BoneShape, Side, io, tetrahedrality};
 
 /// Options of `tka-sim bone`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Which bone: femur or tibia.
     #[arg(long)]
-    bone: BoneKind,
+    bone: Bone,
     /// The PLY file for the contour-point model.
     #[arg(long)]
     out: PathBuf,
@@ -50,10 +51,10 @@ pub struct BoneSize {
 
 impl BoneSize {
     /// The bone of this size and side.
-    pub fn bone(&self, kind: BoneKind) -> Result<Bone, BoneError> {
+    pub fn bone(&self, kind: Bone) -> Result<Anatomy, BoneError> {
         let width_m = positive("--width-mm", self.width_mm, 200.0)?;
         let length_m = positive("--length-mm", self.length_mm, 400.0)?;
-        Ok(Bone::with_size(kind, width_m, length_m, self.side))
+        Ok(Anatomy::with_size(kind, width_m, length_m, self.side))
     }
 }
 

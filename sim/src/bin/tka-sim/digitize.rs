@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use sim::bone::{BoneKind, BoneShape};
+use sim::bone::{Bone, BoneShape};
 use sim::digitizer::{
     Digitizer, DigitizerConfig, describe_regions, plan_placement, read_pose, write_case,
 };
@@ -17,7 +17,7 @@ use crate::bone::BoneSize;
 pub struct Args {
     /// Which bone: femur or tibia.
     #[arg(long)]
-    bone: BoneKind,
+    bone: Bone,
     #[command(flatten)]
     size: BoneSize,
     /// The true pose: JSON with "robot_from_ct", a 4×4 row-major matrix in mm.
