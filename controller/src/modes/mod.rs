@@ -21,9 +21,11 @@
 mod tests;
 mod types;
 
+pub use wire::operator::{JogMode, OperatorCommand};
+
 pub use types::{
-    Cause, Event, HardwareFault, JogMode, LoopPause, Mode, OperatorCommand, Outcome, PauseCause,
-    Refusal, RegistrationHazard, ShutdownCause, StopReason, Transition,
+    Cause, Event, HardwareFault, LoopPause, Mode, Outcome, PauseCause, Refusal, RegistrationHazard,
+    ShutdownCause, StopReason, Transition,
 };
 
 use wire::Bone;

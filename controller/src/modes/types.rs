@@ -6,6 +6,7 @@
 use safety::Reason;
 use serde::Serialize;
 use wire::Bone;
+use wire::operator::OperatorCommand;
 
 /// The controller's mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -47,79 +48,6 @@ impl Mode {
             Mode::ProtectiveStop => "protective_stop",
             Mode::Fault => "fault",
             Mode::ShuttingDown => "shutting_down",
-        }
-    }
-}
-
-/// Constraint of the force-guided jog.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum JogMode {
-    /// Six degrees of freedom.
-    Free,
-    /// Translation only, orientation held.
-    Translation,
-    /// Within the current resection plane and its boundary.
-    InPlane,
-}
-
-/// A command from the operator (stdin or the iceoryx2 operator service).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum OperatorCommand {
-    /// Start the job (from Ready).
-    Start,
-    /// Pause the job (from Executing).
-    Pause,
-    /// Resume the job (from Paused).
-    Resume,
-    /// Abandon the job.
-    Abort,
-    /// Enter force-guided jog.
-    JogOn(JogMode),
-    /// Leave force-guided jog.
-    JogOff,
-    /// The enabling device is held.
-    EnableHeld,
-    /// The enabling device is released.
-    EnableReleased,
-    /// Reset a latched stop or fault (accepted only once the cause is gone); after start-up,
-    /// the same as [`OperatorCommand::PowerOn`].
-    Reset,
-    /// Power the drives after start-up: clears the gate's start-up latch (the drives are off
-    /// from boot until this, or a `Reset`). Motion still needs the enabling device and a
-    /// command.
-    PowerOn,
-    /// Emergency stop (category 0).
-    EStop,
-    /// Release the emergency stop button (motion still needs a reset).
-    EStopReleased,
-    /// Accept the new registration that paused the job.
-    AcceptRegistration,
-    /// End the run: a category 1 stop, the drives off, then exit.
-    Quit,
-}
-
-impl OperatorCommand {
-    /// Stable snake-case name for logs (`power_on`, `start`, `enable_on`, …).
-    pub fn name(self) -> &'static str {
-        match self {
-            OperatorCommand::Start => "start",
-            OperatorCommand::Pause => "pause",
-            OperatorCommand::Resume => "resume",
-            OperatorCommand::Abort => "abort",
-            OperatorCommand::JogOn(JogMode::Free) => "jog_free",
-            OperatorCommand::JogOn(JogMode::Translation) => "jog_translation",
-            OperatorCommand::JogOn(JogMode::InPlane) => "jog_plane",
-            OperatorCommand::JogOff => "jog_off",
-            OperatorCommand::EnableHeld => "enable_on",
-            OperatorCommand::EnableReleased => "enable_off",
-            OperatorCommand::Reset => "reset",
-            OperatorCommand::PowerOn => "power_on",
-            OperatorCommand::EStop => "estop",
-            OperatorCommand::EStopReleased => "estop_release",
-            OperatorCommand::AcceptRegistration => "accept",
-            OperatorCommand::Quit => "quit",
         }
     }
 }

@@ -7,6 +7,8 @@
 //!   publisher's ([`PublisherId`]), the checked result ([`ValidRegistration`]).
 //! - Its iceoryx2 plumbing ([`ipc`]): publisher with heartbeat, allocation-free subscriber,
 //!   liveness monitor, isolated namespaces for tests, `CLOCK_MONOTONIC` ([`monotonic_ns`]).
+//! - The operator's commands and their iceoryx2 request–response service, both ends
+//!   ([`operator`]: `tka-controller op` sends, the controller's loop answers).
 //! - Result files written atomically ([`files::write_atomic`]), which both sides write.
 //!
 //! Nothing here pulls a registration algorithm, a file-format parser or a command-line crate:
@@ -42,6 +44,7 @@ pub mod error;
 pub mod files;
 pub mod ipc;
 mod msg;
+pub mod operator;
 
 pub use error::Error;
 pub use ipc::monotonic_ns;
