@@ -12,6 +12,7 @@ pub mod faults;
 pub mod job;
 pub mod jog;
 pub mod recovery;
+pub(crate) mod registrars;
 pub mod rig;
 pub mod surgery;
 pub mod surgery_html;

@@ -55,7 +55,7 @@ use crate::error::Error;
 use crate::evaluate::{BoneReport, EvalParams};
 use crate::ft::SimForceSensor;
 use crate::monitor::SimBoneMonitor;
-use crate::run::surgery::{RegistrarSpec, Registrars, write_points_csv};
+use crate::run::registrars::{RegistrarSpec, Registrars, write_points_csv};
 
 /// The roughing layer the fault comes on (the second from the top: bone all the way).
 const KILL_LAYER: usize = 1;
