@@ -133,15 +133,22 @@ pub fn read_registration(path: &Path) -> Result<Isometry3<f64>, PlanError> {
         line: e.line(),
         message: e.to_string(),
     })?;
+    // `robot_from_ct` carries the tracker's calibration when there is one; results written
+    // before it existed have only `data_from_model` (the data frame is then the robot's).
+    let name = if v.get("robot_from_ct").is_some() {
+        "robot_from_ct"
+    } else {
+        "data_from_model"
+    };
     let field = |message: String| PlanError::Field {
         path: path.to_path_buf(),
         line: 0,
-        field: "data_from_model".into(),
+        field: name.into(),
         message,
     };
     let m = v
-        .get("data_from_model")
-        .ok_or_else(|| field("missing".into()))?;
+        .get(name)
+        .ok_or_else(|| field("missing (neither robot_from_ct nor data_from_model)".into()))?;
     let m: [[f64; 4]; 4] = serde_json::from_value(m.clone())
         .map_err(|e| field(format!("expected a 4×4 array of numbers: {e}")))?;
     matrix_mm_to_isometry(&m).map_err(field)
@@ -150,6 +157,30 @@ pub fn read_registration(path: &Path) -> Result<Isometry3<f64>, PlanError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_result_with_a_tracker_calibration_is_read_as_robot_from_ct() {
+        let dir = std::env::temp_dir().join(format!("tka-read-reg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("RESULT.json");
+        // `tka-register --robot-from-data`: the data (tracker) frame is 500 mm from the robot's.
+        let data = "[[1,0,0,10],[0,1,0,20],[0,0,1,30],[0,0,0,1]]";
+        let robot = "[[1,0,0,510],[0,1,0,20],[0,0,1,30],[0,0,0,1]]";
+        let both = format!(r#"{{"data_from_model": {data}, "robot_from_ct": {robot}}}"#);
+        std::fs::write(&path, both).unwrap();
+        let t = read_registration(&path).unwrap().translation.vector * 1000.0;
+        assert!(
+            (t.x - 510.0).abs() < 1e-9,
+            "read {t:?}: the tracker frame, not the robot's"
+        );
+        // An older result without `robot_from_ct`: its data frame is the robot's.
+        std::fs::write(&path, format!(r#"{{"data_from_model": {data}}}"#)).unwrap();
+        let t = read_registration(&path).unwrap().translation.vector * 1000.0;
+        assert!((t.x - 10.0).abs() < 1e-9);
+        std::fs::write(&path, "{}").unwrap();
+        assert!(read_registration(&path).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn matrix_round_trip_and_refusals() {
