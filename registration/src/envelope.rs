@@ -75,6 +75,11 @@ impl Default for Envelope {
     }
 }
 
+/// How far the points may move on their tangent planes before they are matched again, metres:
+/// 5% of the bundled models' 1 mm vertex spacing, where the nearest vertex or triangle changes
+/// and a plane's curvature shows (curvature radii of 20 mm or more: 0.06 µm off the plane).
+const REMATCH_DISTANCE: f64 = 0.05e-3;
+
 /// Weight under which a point counts as lifted (it lies on a layer rather than on the bone).
 pub const LIFTED_WEIGHT: f64 = 0.5;
 
@@ -221,6 +226,8 @@ fn em(
     let mut sigma = e.sigma_start;
     let (mut share_surface, mut share_layer, mut share_stray) = (0.5, 0.45, 0.05);
     let mut iterations = 0;
+    // How far the points may have moved since they were last matched, metres (a bound).
+    let mut unmatched = 0.0;
     while iterations < e.max_iterations && n > 0 {
         // E-step.
         let (mut sum_s, mut sum_l, mut sum_x) = (0.0, 0.0, 0.0);
@@ -271,7 +278,21 @@ fn em(
             .map(|p| (step * p - p).norm())
             .fold(0.0, f64::max);
         t = step * t;
-        match_all(&t, &mut residuals, &mut normals, &mut moved);
+        // Matched again once the points may have slid off their tangent planes; until then
+        // the planes stay and each residual moves with its point along the normal (exact for
+        // the point-to-plane residual). Nearly every step near the end moves the points by
+        // micrometres: matching them again is most of the stage's cost and changes nothing.
+        unmatched += largest_move;
+        if unmatched > REMATCH_DISTANCE {
+            match_all(&t, &mut residuals, &mut normals, &mut moved);
+            unmatched = 0.0;
+        } else {
+            for i in 0..n {
+                let p = step * moved[i];
+                residuals[i] += (p - moved[i]).dot(&normals[i]);
+                moved[i] = p;
+            }
+        }
         iterations += 1;
         if iterations >= hold {
             sigma = inside_sigma(&weights, &residuals).max(e.sigma_floor);
@@ -279,6 +300,10 @@ fn em(
         if largest_move < e.tolerance && iterations >= hold {
             break;
         }
+    }
+    if unmatched > 0.0 {
+        // The final weights and score from the matches at the final pose.
+        match_all(&t, &mut residuals, &mut normals, &mut moved);
     }
     // Final weights and likelihood at the final pose.
     let mut log_likelihood = 0.0;

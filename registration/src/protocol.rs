@@ -28,10 +28,23 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, UnitSphere};
 use std::time::Instant;
 
-/// A search minimum this close to where least squares ended is the answer's own (the outlier
-/// pass moves the estimate by tenths of a degree): radians, and metres at the data centroid.
-const SAME_MINIMUM_ANGLE: f64 = 0.5 * std::f64::consts::PI / 180.0;
-const SAME_MINIMUM_DISTANCE: f64 = 0.5e-3;
+/// A search minimum this close to where least squares ended is in the answer's own basin (the
+/// schedule's quick runs stop within a degree or two of it, and the outlier pass moves the
+/// estimate by tenths of a degree): it takes the layer fit's pose and score without refitting.
+/// The verdict's rival radius ([`crate::verdict::RIVAL_ANGLE`], [`crate::verdict::RIVAL_DISTANCE`]):
+/// nothing this close can be a rival. Radians, and metres at the data centroid.
+const SAME_MINIMUM_ANGLE: f64 = crate::verdict::RIVAL_ANGLE;
+const SAME_MINIMUM_DISTANCE: f64 = crate::verdict::RIVAL_DISTANCE;
+
+/// A search minimum whose least-squares score is more than this many times the answer's is
+/// scored under the layer model where it is, not refitted: a layer cannot bring it within the
+/// verdict's rival ratio (1.5). A pose scores low under the layer model only when most points
+/// lie within a few σ of the surface (a point on a layer counts at the layer's density, 1/L,
+/// which alone scores ≈ 0.6 mm), and then its trimmed least-squares RMS, over the best 80%, is
+/// low too. Refitting such a minimum is what made the envelope stage the slowest of the
+/// protocol (a wrong pose's EM runs its 60 iterations: 8 ms on the vertices, 30 ms on the
+/// triangles of the bundled femur).
+const RIVAL_REFIT_RATIO: f64 = 3.0;
 
 /// Fewest data points the protocol registers (the diagnostics need more than 6).
 pub const MIN_DATA_POINTS: usize = 8;
@@ -342,6 +355,8 @@ pub fn register(
     let rms_initial = rms_of(&residuals(surface, data, &init_t, opts), &all);
 
     let mut minima = Vec::new();
+    // The answer's trimmed score in the search (what the minima's scores compare with).
+    let mut search_score = f64::INFINITY;
     let (mut best, mut restarts, mut iterations) = match opts.restarts {
         Restarts::Paper => {
             let t0 = Instant::now();
@@ -358,6 +373,7 @@ pub fn register(
             timing.icp = ex.first_icp_s;
             timing.restarts = t0.elapsed().as_secs_f64() - ex.first_icp_s;
             minima = ex.minima;
+            search_score = ex.score;
             let mut best = ex.best;
             // The exploration's RMS is trimmed; report the plain one.
             best.rms = crate::icp::rms_at(surface, data, &best.model_from_data, &opts.icp);
@@ -422,6 +438,20 @@ pub fn register(
         _ => {}
     }
     timing.outliers = t0.elapsed().as_secs_f64();
+    if opts.restarts == Restarts::Paper && opts.schedule.half_turns {
+        // The paper's restarts search no rivals: the half turns give the verdict some.
+        let (m, r, it) = crate::restarts::half_turn_rivals(
+            surface,
+            data,
+            &best.model_from_data,
+            &opts.icp,
+            &opts.schedule,
+        );
+        search_score = m.first().map_or(f64::INFINITY, |a| a.score);
+        minima = m;
+        restarts += r;
+        iterations += it;
+    }
     let mut lifted = Vec::new();
     let mut envelope = None;
     if let Some(e) = &opts.envelope {
@@ -488,14 +518,17 @@ pub fn register(
                     m.score = fit.score;
                     continue;
                 }
-                let f = crate::envelope::fit(
-                    surface,
-                    &inliers,
-                    &m.model_from_data,
-                    opts.icp.matching,
-                    e,
-                );
-                let f = if plausible(&f, &m.model_from_data) {
+                let refit = m.score <= RIVAL_REFIT_RATIO * search_score;
+                let f = refit.then(|| {
+                    crate::envelope::fit(
+                        surface,
+                        &inliers,
+                        &m.model_from_data,
+                        opts.icp.matching,
+                        e,
+                    )
+                });
+                let f = if let Some(f) = f.filter(|f| plausible(f, &m.model_from_data)) {
                     f
                 } else {
                     crate::envelope::score_at(

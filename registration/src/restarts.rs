@@ -52,6 +52,9 @@ pub struct Schedule {
     /// A best whose score is at most this (metres) is taken as clean: the schedule stops
     /// after the first level that finds nothing better (the later levels are for escaping).
     pub clean_score: f64,
+    /// After the levels, also start from the best turned half a turn about each of the
+    /// model's principal axes (see [`explore`]).
+    pub half_turns: bool,
 }
 
 impl Default for Schedule {
@@ -67,6 +70,7 @@ impl Default for Schedule {
             improvement: 0.9,
             max_rounds: 2,
             clean_score: 0.5e-3,
+            half_turns: true,
         }
     }
 }
@@ -167,38 +171,19 @@ pub fn explore(
     icp: &IcpOptions,
     s: &Schedule,
 ) -> Exploration {
-    let mut scratch = Scratch::default();
-    let sub = spread_subset(data, s.explore_points);
-    let search = IcpOptions {
-        matching: Matching::Vertices,
-        ..*icp
-    };
-    let quick = IcpOptions {
-        max_iterations: s.explore_iterations,
-        relative_tolerance: icp.relative_tolerance.max(1e-4),
-        ..search
-    };
+    let mut x = Explorer::new(surface, data, icp, s);
     let t0 = std::time::Instant::now();
-    let mut best = icp_trimmed(surface, data, start, &search, s.keep, &mut scratch);
+    let mut best = icp_trimmed(surface, data, start, &x.search, s.keep, &mut x.scratch);
     let first_icp_s = t0.elapsed().as_secs_f64();
-    let mut iterations = best.iterations;
-    let mut restarts = 0;
-    let mut minima = vec![Minimum {
+    x.iterations += best.iterations;
+    x.minima.push(Minimum {
         model_from_data: best.model_from_data,
         score: best.rms,
-    }];
+    });
     let (_, axes) = principal_spreads(data);
     let data_centroid = centroid(data);
-    // The best's score on the subset, for a cheap first look at each candidate.
-    let mut best_sub = trimmed_rms(
-        surface,
-        &sub,
-        &best.model_from_data,
-        &search,
-        s.keep,
-        &mut scratch,
-    );
     for _round in 0..=s.max_rounds {
+        let best_sub = x.subset_score(&best);
         let centre = best.model_from_data * data_centroid;
         // The data's principal axes, in the model frame.
         let frame = best.model_from_data.rotation.to_rotation_matrix().matrix() * axes;
@@ -207,70 +192,209 @@ pub fn explore(
             for dir in directions(count) {
                 let axis = (frame * dir).normalize();
                 let rot = UnitQuaternion::from_scaled_axis(axis * level);
-                let from = rotation_about(&centre, &rot) * best.model_from_data;
-                let out = icp_trimmed(surface, &sub, &from, &quick, s.keep, &mut scratch);
-                restarts += 1;
-                iterations += out.iterations;
-                // Clearly worse on the subset: not a contender, and not a rival either.
-                let score = if out.rms > 2.0 * best_sub {
-                    out.rms
-                } else {
-                    trimmed_rms(
-                        surface,
-                        data,
-                        &out.model_from_data,
-                        &search,
-                        s.keep,
-                        &mut scratch,
-                    )
-                };
-                let m = Minimum {
-                    model_from_data: out.model_from_data,
-                    score,
-                };
-                minima.push(m);
-                if score < best.rms * s.improvement && champion.is_none_or(|c| score < c.score) {
-                    champion = Some(m);
-                }
+                let m = x.candidate(
+                    &(rotation_about(&centre, &rot) * best.model_from_data),
+                    best_sub,
+                );
+                champion = better(m, champion, best.rms * s.improvement);
             }
             if champion.is_some() || best.rms <= s.clean_score {
                 break;
             }
         }
-        let Some(c) = champion else { break };
-        let refined = icp_trimmed(
-            surface,
-            data,
-            &c.model_from_data,
-            &search,
-            s.keep,
-            &mut scratch,
-        );
-        iterations += refined.iterations;
-        if !(refined.rms < best.rms) {
-            break;
+        match champion.and_then(|c| x.refine(&c, &best)) {
+            Some(refined) => best = refined,
+            None => break,
         }
-        best = refined;
-        best_sub = trimmed_rms(
-            surface,
-            &sub,
-            &best.model_from_data,
-            &search,
-            s.keep,
-            &mut scratch,
-        );
-        minima.push(Minimum {
-            model_from_data: best.model_from_data,
-            score: best.rms,
-        });
+    }
+    // Half turns about the model's principal axes through its centroid, from wherever the
+    // levels ended: the wrong minimum a near-symmetric bone offers lies there, beyond every
+    // level, and a best that scores clean stops the levels after their first. A proximal
+    // tibia turned 180° about its shaft still fits 83–87% of a plateau digitization within
+    // 1 mm (3.6 mm off at the fiducials; `far_starts.rs`), with no rival near the truth to
+    // show it. From the truth, the half turns start in flipped basins and score far worse.
+    if s.half_turns {
+        let champion = x.half_turns(&best.model_from_data, best.rms * s.improvement);
+        if let Some(refined) = champion.and_then(|c| x.refine(&c, &best)) {
+            best = refined;
+        }
     }
     Exploration {
         score: best.rms,
         best,
-        minima,
-        restarts,
-        iterations,
+        minima: x.minima,
+        restarts: x.restarts,
+        iterations: x.iterations,
         first_icp_s,
+    }
+}
+
+/// `m` when it scores below `bar` and below the champion so far; else the champion.
+fn better(m: Minimum, champion: Option<Minimum>, bar: f64) -> Option<Minimum> {
+    if m.score < bar && champion.is_none_or(|c| m.score < c.score) {
+        Some(m)
+    } else {
+        champion
+    }
+}
+
+/// What [`explore`]'s runs share: the data, the settings and the tally.
+struct Explorer<'a> {
+    surface: &'a Surface,
+    data: &'a [Point3<f64>],
+    /// The spread-out subset the quick runs use.
+    sub: Vec<Point3<f64>>,
+    /// Full runs and scores: on the vertices.
+    search: IcpOptions,
+    /// The quick runs: the search's, with a small budget and a loose tolerance.
+    quick: IcpOptions,
+    keep: f64,
+    scratch: Scratch,
+    minima: Vec<Minimum>,
+    restarts: usize,
+    iterations: usize,
+}
+
+/// The half-turn check alone, for an answer the schedule did not search (the paper's restarts,
+/// plain ICP): the answer's own minimum, first, and the minima quick runs reach from it turned
+/// half a turn about each of the model's principal axes, scored as the schedule scores its
+/// minima, so that the verdict's rival check sees a near-symmetric wrong minimum (or the right
+/// one, when the answer is the wrong one). Returns the minima, the runs and their iterations.
+pub fn half_turn_rivals(
+    surface: &Surface,
+    data: &[Point3<f64>],
+    answer: &Isometry3<f64>,
+    icp: &IcpOptions,
+    s: &Schedule,
+) -> (Vec<Minimum>, usize, usize) {
+    let mut x = Explorer::new(surface, data, icp, s);
+    let score = trimmed_rms(surface, data, answer, &x.search, s.keep, &mut x.scratch);
+    x.minima.push(Minimum {
+        model_from_data: *answer,
+        score,
+    });
+    x.half_turns(answer, 0.0);
+    (x.minima, x.restarts, x.iterations)
+}
+
+impl<'a> Explorer<'a> {
+    fn new(
+        surface: &'a Surface,
+        data: &'a [Point3<f64>],
+        icp: &IcpOptions,
+        s: &Schedule,
+    ) -> Explorer<'a> {
+        let search = IcpOptions {
+            matching: Matching::Vertices,
+            ..*icp
+        };
+        Explorer {
+            surface,
+            data,
+            sub: spread_subset(data, s.explore_points),
+            search,
+            quick: IcpOptions {
+                max_iterations: s.explore_iterations,
+                relative_tolerance: icp.relative_tolerance.max(1e-4),
+                ..search
+            },
+            keep: s.keep,
+            scratch: Scratch::default(),
+            minima: Vec::new(),
+            restarts: 0,
+            iterations: 0,
+        }
+    }
+
+    /// Quick runs from `from` turned half a turn about each of the model's principal axes
+    /// through its centroid (as the bone's own near-symmetry would turn it); returns the
+    /// best-scoring one below `bar`.
+    fn half_turns(&mut self, from: &Isometry3<f64>, bar: f64) -> Option<Minimum> {
+        let points = self.surface.points();
+        let (_, model_axes) = principal_spreads(points);
+        let model_centre = centroid(points);
+        let best_sub = trimmed_rms(
+            self.surface,
+            &self.sub,
+            from,
+            &self.search,
+            self.keep,
+            &mut self.scratch,
+        );
+        let mut champion = None;
+        for k in 0..3 {
+            let axis = model_axes.column(k).normalize();
+            let turn = UnitQuaternion::from_scaled_axis(axis * std::f64::consts::PI);
+            let m = self.candidate(&(rotation_about(&model_centre, &turn) * from), best_sub);
+            champion = better(m, champion, bar);
+        }
+        champion
+    }
+
+    /// `best`'s trimmed score on the subset: a cheap first look at each candidate.
+    fn subset_score(&mut self, best: &IcpOutcome) -> f64 {
+        trimmed_rms(
+            self.surface,
+            &self.sub,
+            &best.model_from_data,
+            &self.search,
+            self.keep,
+            &mut self.scratch,
+        )
+    }
+
+    /// A quick run from `from`, scored by the trimmed RMS over all the data and kept.
+    fn candidate(&mut self, from: &Isometry3<f64>, best_sub: f64) -> Minimum {
+        let out = icp_trimmed(
+            self.surface,
+            &self.sub,
+            from,
+            &self.quick,
+            self.keep,
+            &mut self.scratch,
+        );
+        self.restarts += 1;
+        self.iterations += out.iterations;
+        // Clearly worse on the subset: not a contender, and not a rival either.
+        let score = if out.rms > 2.0 * best_sub {
+            out.rms
+        } else {
+            trimmed_rms(
+                self.surface,
+                self.data,
+                &out.model_from_data,
+                &self.search,
+                self.keep,
+                &mut self.scratch,
+            )
+        };
+        let m = Minimum {
+            model_from_data: out.model_from_data,
+            score,
+        };
+        self.minima.push(m);
+        m
+    }
+
+    /// The champion refined by trimmed ICP on all the data, when it then beats `best`.
+    fn refine(&mut self, champion: &Minimum, best: &IcpOutcome) -> Option<IcpOutcome> {
+        let refined = icp_trimmed(
+            self.surface,
+            self.data,
+            &champion.model_from_data,
+            &self.search,
+            self.keep,
+            &mut self.scratch,
+        );
+        self.iterations += refined.iterations;
+        if !(refined.rms < best.rms) {
+            return None;
+        }
+        self.minima.push(Minimum {
+            model_from_data: refined.model_from_data,
+            score: refined.rms,
+        });
+        Some(refined)
     }
 }
 

@@ -92,6 +92,23 @@ struct Mesh {
     /// Triangles around each vertex, compressed: `vertex_tris[offsets[v]..offsets[v + 1]]`.
     offsets: Vec<u32>,
     vertex_tris: Vec<u32>,
+    /// Each triangle's bounding sphere: centroid and the largest distance from it to a corner.
+    /// A triangle whose sphere is farther than the best match so far cannot beat it: skipped
+    /// without the exact closest-point test (most of the triangles a query's boxes hold).
+    spheres: Vec<[f64; 4]>,
+}
+
+/// The bounding sphere of every triangle (see `Mesh::spheres`).
+fn bounding_spheres(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> Vec<[f64; 4]> {
+    triangles
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| points[i as usize]);
+            let g = Point3::from((a.coords + b.coords + c.coords) / 3.0);
+            let r = (a - g).norm().max((b - g).norm()).max((c - g).norm());
+            [g.x, g.y, g.z, r]
+        })
+        .collect()
 }
 
 /// A model ready for closest-point queries.
@@ -212,6 +229,7 @@ impl Surface {
                 }
                 Some(Mesh {
                     bvh: crate::bvh::Bvh::from_parts(m.nodes, m.order, t)?,
+                    spheres: bounding_spheres(&points, &m.triangles),
                     triangles: m.triangles,
                     face_normals: m.face_normals.iter().map(|a| Vector3::from(*a)).collect(),
                     max_radius: m.max_radius,
@@ -472,6 +490,7 @@ impl Mesh {
         }
         Ok(Mesh {
             bvh: crate::bvh::Bvh::new(points, &kept),
+            spheres: bounding_spheres(points, &kept),
             triangles: kept,
             face_normals,
             max_radius,
@@ -507,6 +526,14 @@ impl Mesh {
 
     #[inline]
     fn consider(&self, points: &[Point3<f64>], t: u32, q: &Point3<f64>, best: &mut Closest) {
+        let [gx, gy, gz, r] = self.spheres[t as usize];
+        let (dx, dy, dz) = (q.x - gx, q.y - gy, q.z - gz);
+        let reach = r + best.distance;
+        // Every point of the triangle is within r of its centroid: none can be nearer than
+        // the best so far (an infinite best reaches everything).
+        if dx * dx + dy * dy + dz * dz >= reach * reach {
+            return;
+        }
         let tri = self.triangles[t as usize];
         let [a, b, c] = tri.map(|i| points[i as usize]);
         let p = closest_point_on_triangle(q, &a, &b, &c);

@@ -24,6 +24,11 @@
 use crate::protocol::Registration;
 use crate::restarts::rival;
 
+/// How far a minimum must be from the answer to be its rival, by default: 2°, radians…
+pub const RIVAL_ANGLE: f64 = 2.0 * std::f64::consts::PI / 180.0;
+/// …or 2 mm at the data centroid, metres.
+pub const RIVAL_DISTANCE: f64 = 2e-3;
+
 /// Thresholds of the verdict. `Default` is what `tka-register register` uses.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Criteria {
@@ -57,8 +62,8 @@ impl Default for Criteria {
             inside_depth: 1e-3,
             max_inside_share: 0.05,
             min_rival_ratio: 1.5,
-            rival_angle: 2f64.to_radians(),
-            rival_distance: 2e-3,
+            rival_angle: RIVAL_ANGLE,
+            rival_distance: RIVAL_DISTANCE,
         }
     }
 }

@@ -109,12 +109,9 @@ fn the_verdict_flags_a_wrong_minimum_and_passes_the_right_one() {
     };
     // Plain ICP from far starts ends in wrong minima; the schedule from the same starts does not.
     let (mut wrong, mut wrong_flagged, mut right, mut right_flagged) = (0, 0, 0, 0);
-    // Known misses (seed, restarts): a half turn about the shaft (179.7–180.0°, 3.6 mm at the
-    // fiducials) with 83–87% of the points within reach of the surface, which neither plain ICP
-    // nor the schedule's minima expose as a rival. Found when the laboratory took the one
-    // digitizer (new draws of the same cases); a verdict that catches them empties this list,
-    // and the test then says so.
-    const KNOWN_MISSES: [(u64, usize); 3] = [(701, 0), (701, 20), (706, 20)];
+    // Wrong minima the verdict passed, (seed, restarts): none. Until the half turns
+    // (`Schedule::half_turns`), this set held a tibia turned 180° about its shaft (seeds 701 and
+    // 706; see `the_half_turns_expose_a_tibia_turned_about_its_shaft`).
     let mut missed = Vec::new();
     for seed in 0..8 {
         let c = case(&b, &regions, 90.0, 700 + seed);
@@ -161,9 +158,67 @@ fn the_verdict_flags_a_wrong_minimum_and_passes_the_right_one() {
     }
     eprintln!("wrong {wrong_flagged}/{wrong} flagged, right {right_flagged}/{right} flagged");
     assert!(wrong >= 4, "the set must hold wrong minima: {wrong}");
-    assert_eq!(missed, KNOWN_MISSES, "wrong minima the verdict passed");
+    assert_eq!(missed, [], "wrong minima the verdict passed");
     assert_eq!(wrong_flagged as usize + missed.len(), wrong);
     assert!(right >= 4 && right_flagged == 0, "{right_flagged}/{right}");
+}
+
+/// A proximal tibia turned half a turn about its shaft fits a plateau digitization nearly as
+/// well as the truth (83–87% of the points within 1 mm, RMS 0.14–0.21 mm): plain ICP from a far
+/// start ends there (seed 701) and so, without the half turns, does the schedule (701 and 706).
+/// With them, the schedule turns back to the truth, and the verdict on plain ICP's answer sees
+/// the truth as a better-scoring rival.
+#[test]
+fn the_half_turns_expose_a_tibia_turned_about_its_shaft() {
+    let b = synthetic::tibia();
+    let surface = Surface::new(&lattice(&b)).unwrap();
+    let regions = [(1u8, 0.6), (2, 0.25), (3, 0.15)];
+    let criteria = Criteria {
+        max_rms: 5e-3,
+        ..Criteria::default()
+    };
+    let half_turned = |r: &Registration, c: &Case| {
+        let e = error_transform(&r.model_from_data, &c.truth, &centroid(&b.fiducials));
+        e.angle.to_degrees() > 179.0
+    };
+    for (seed, restarts) in [(701, 0), (701, 20), (706, 20)] {
+        let c = case(&b, &regions, 90.0, seed);
+        let init = Init::Transform(c.start);
+        let base = if restarts == 0 {
+            Options {
+                max_restarts: 0,
+                ..with(Restarts::Paper)
+            }
+        } else {
+            with(Restarts::Schedule)
+        };
+        let mut without = base.clone();
+        without.schedule.half_turns = false;
+        let r = register(&surface, &c.data, &init, &without).unwrap();
+        assert!(half_turned(&r, &c), "seed {seed}: no half turn to find");
+        assert!(
+            judge(&r, None, &criteria).valid,
+            "seed {seed}: flagged without"
+        );
+        let r = register(&surface, &c.data, &init, &base).unwrap();
+        if restarts == 0 {
+            let v = judge(&r, None, &criteria);
+            assert!(
+                half_turned(&r, &c) && !v.valid,
+                "seed {seed}: {:?}",
+                v.evidence
+            );
+            assert!(
+                v.reasons.iter().any(|w| w.contains("ambiguous")),
+                "{:?}",
+                v.reasons
+            );
+            assert!(v.evidence.rival_angle_deg.is_some_and(|a| a > 170.0));
+        } else {
+            assert!(within(&b, &r, &c.truth), "seed {seed}: still half-turned");
+            assert!(judge(&r, None, &criteria).valid);
+        }
+    }
 }
 
 #[test]
