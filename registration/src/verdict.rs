@@ -20,6 +20,9 @@
 //!   after the envelope stage every minimum is refitted and scored under the layer model).
 //!   A wrong minimum on a near-symmetric surface with a small residual fails the last; a wrong
 //!   minimum elsewhere fails the first two.
+//! - **Landmark consistency** (registrations from landmarks): the answer within
+//!   `max_landmark_angle` (30°) and `max_landmark_distance` (30 mm) of the landmarks' fit, twice
+//!   what surgeons' landmarks are off by (10–15°, the paper's section 3).
 
 use crate::protocol::Registration;
 use crate::restarts::rival;
@@ -50,6 +53,13 @@ pub struct Criteria {
     pub rival_angle: f64,
     /// …or translation at the data centroid, metres.
     pub rival_distance: f64,
+    /// Largest rotation between the answer and the landmarks' fit, radians: surgeons' landmarks
+    /// put a bone within 10–15° (the paper's section 3, its porcine trial), so an answer much
+    /// farther than that contradicts them (a wrong minimum, or a landmark picked on the wrong
+    /// feature; either way, not to be cut on).
+    pub max_landmark_angle: f64,
+    /// …and largest translation at the data centroid, metres.
+    pub max_landmark_distance: f64,
 }
 
 impl Default for Criteria {
@@ -64,6 +74,8 @@ impl Default for Criteria {
             min_rival_ratio: 1.5,
             rival_angle: RIVAL_ANGLE,
             rival_distance: RIVAL_DISTANCE,
+            max_landmark_angle: 30f64.to_radians(),
+            max_landmark_distance: 30e-3,
         }
     }
 }
@@ -87,6 +99,11 @@ pub struct Evidence {
     pub minima: usize,
     /// Farthest check point from the surface, mm.
     pub check_point_max_mm: Option<f64>,
+    /// How far the answer is from the landmarks' fit: rotation, degrees (`null` without
+    /// landmarks)…
+    pub landmark_angle_deg: Option<f64>,
+    /// …and translation at the data centroid, mm.
+    pub landmark_distance_mm: Option<f64>,
 }
 
 /// Whether the registration may be used, and why not.
@@ -151,6 +168,10 @@ pub fn judge(reg: &Registration, check_points: Option<&[f64]>, c: &Criteria) -> 
         _ => (None, None, None),
     };
     let check_point_max = check_points.map(|d| d.iter().copied().fold(0.0, f64::max));
+    let landmarks = reg
+        .preregistration
+        .as_ref()
+        .map(|p| crate::geometry::transform_difference(&p.model_from_data, searched, &centre));
     let evidence = Evidence {
         rms_mm: reg.rms * 1e3,
         near_share,
@@ -160,6 +181,8 @@ pub fn judge(reg: &Registration, check_points: Option<&[f64]>, c: &Criteria) -> 
         rival_distance_mm,
         minima: reg.minima.len(),
         check_point_max_mm: check_point_max.map(|v| v * 1e3),
+        landmark_angle_deg: landmarks.map(|(a, _)| a.to_degrees()),
+        landmark_distance_mm: landmarks.map(|(_, d)| d * 1e3),
     };
     let mut reasons = Vec::new();
     if !(reg.rms.is_finite() && reg.diagnostics.covariance.is_some()) {
@@ -215,6 +238,17 @@ pub fn judge(reg: &Registration, check_points: Option<&[f64]>, c: &Criteria) -> 
         reasons.push(format!(
             "invalid: ambiguous: another minimum {a:.1}° / {d:.1} mm away fits nearly as well (score ratio {ratio:.2} < {:.2}); digitize more of the surface",
             c.min_rival_ratio
+        ));
+    }
+    if let Some((a, d)) = landmarks
+        && !(a <= c.max_landmark_angle && d <= c.max_landmark_distance)
+    {
+        reasons.push(format!(
+            "invalid: the answer is {:.1}° / {:.1} mm from the landmarks' fit (at most {:.0}° / {:.0} mm): a wrong minimum or a landmark on the wrong feature; pick the landmarks again",
+            a.to_degrees(),
+            d * 1e3,
+            c.max_landmark_angle.to_degrees(),
+            c.max_landmark_distance * 1e3
         ));
     }
     Verdict {

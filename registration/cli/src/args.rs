@@ -228,6 +228,13 @@ pub struct JudgeArgs {
     /// the model surface, mm.
     #[arg(long, default_value_t = 1.0)]
     pub check_point_tolerance_mm: f64,
+    /// The result is marked valid only within this rotation of the landmarks' fit (when
+    /// registered from landmarks), degrees.
+    #[arg(long, default_value_t = 30.0)]
+    pub landmark_tolerance_deg: f64,
+    /// … and within this translation of it at the data centroid, mm.
+    #[arg(long, default_value_t = 30.0)]
+    pub landmark_tolerance_mm: f64,
 }
 
 /// `--publish` and its settings: shared by `register` and `reregister`.
@@ -479,6 +486,7 @@ impl JudgeArgs {
         for (name, v) in [
             ("max-rms-mm", self.max_rms_mm),
             ("check-point-tolerance-mm", self.check_point_tolerance_mm),
+            ("landmark-tolerance-mm", self.landmark_tolerance_mm),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(registration::Error::Usage(format!(
@@ -486,9 +494,17 @@ impl JudgeArgs {
                 )));
             }
         }
+        let deg = self.landmark_tolerance_deg;
+        if !(deg.is_finite() && deg > 0.0 && deg <= 180.0) {
+            return Err(registration::Error::Usage(format!(
+                "--landmark-tolerance-deg must be a number of degrees in (0, 180], got {deg}"
+            )));
+        }
         Ok(registration::verdict::Criteria {
             max_rms: self.max_rms_mm / 1000.0,
             check_point_tolerance: self.check_point_tolerance_mm / 1000.0,
+            max_landmark_angle: deg.to_radians(),
+            max_landmark_distance: self.landmark_tolerance_mm / 1000.0,
             ..registration::verdict::Criteria::default()
         })
     }

@@ -280,6 +280,15 @@ fn bad_input_gets_one_clear_line_and_exit_code_2() {
         ],
         &["cannot tell the bone"],
     );
+    let mut bad_tolerance = lm.clone();
+    bad_tolerance.extend(["--landmark-tolerance-deg".into(), "0".into()]);
+    refused(
+        &dir,
+        &model,
+        &data,
+        &bad_tolerance,
+        &["--landmark-tolerance-deg", "got 0"],
+    );
 }
 
 #[test]
@@ -342,6 +351,26 @@ fn check_points_enter_valid_and_the_paper_scheme_is_selectable() {
     assert_eq!(r["valid"], true, "{:?}", r["validity"]);
     assert_eq!(r["restart_scheme"], "paper");
     assert!(r["validity"]["evidence"]["near_share"].as_f64().unwrap() > 0.8);
+    // The landmarks' fit is a few degrees from the answer: within the default 30°, beyond a
+    // tolerance of a hundredth of a degree.
+    let angle = r["validity"]["evidence"]["landmark_angle_deg"]
+        .as_f64()
+        .unwrap();
+    assert!(angle > 0.01 && angle < 30.0, "{angle}");
+    let (_, r) = run(&[
+        "--check-point-tolerance-mm",
+        "4",
+        "--landmark-tolerance-deg",
+        "0.01",
+    ]);
+    assert_eq!(r["valid"], false);
+    let reasons = r["validity"]["reasons"].as_array().unwrap();
+    assert!(
+        reasons
+            .iter()
+            .any(|w| w.as_str().unwrap().contains("landmarks' fit")),
+        "{reasons:?}"
+    );
 }
 
 #[test]

@@ -321,3 +321,49 @@ fn outliers_beyond_a_cropped_edge_are_removed() {
         assert!(surface.distance_to_surface(&p) > 1e-3);
     }
 }
+
+#[test]
+fn the_verdict_refuses_an_answer_far_from_the_landmarks() {
+    let b = synthetic::tibia();
+    let surface = Surface::new(&lattice(&b)).unwrap();
+    let c = case(&b, &[(1u8, 0.6), (2, 0.25), (3, 0.15)], 0.0, 31);
+    // Four landmarks on the model, digitized 1.5 mm off: a fit a few degrees from the truth.
+    let mut rng = ChaCha8Rng::seed_from_u64(32);
+    let model: Vec<Point3<f64>> = [0, 2000, 5000, 9000]
+        .iter()
+        .map(|&i| b.model.points[i])
+        .collect();
+    let digitized: Vec<Point3<f64>> = model
+        .iter()
+        .map(|p| c.truth.inverse() * (synthetic::perturbation(&mut rng, p, 0.0, 1.5e-3) * p))
+        .collect();
+    let criteria = Criteria::default();
+    let init = Init::Landmarks {
+        model: model.clone(),
+        data: digitized,
+    };
+    let r = register(&surface, &c.data, &init, &Options::default()).unwrap();
+    let v = judge(&r, None, &criteria);
+    assert!(within(&b, &r, &c.truth) && v.valid, "{:?}", v.reasons);
+    assert!(
+        v.evidence.landmark_angle_deg.is_some_and(|a| a < 10.0),
+        "{:?}",
+        v.evidence
+    );
+    // The same answer against landmarks picked 60° round the model's z axis: refused.
+    let mut far = r.clone();
+    let p = far.preregistration.as_mut().unwrap();
+    p.model_from_data = Isometry3::rotation(Vector3::z() * 60f64.to_radians()) * p.model_from_data;
+    let v = judge(&far, None, &criteria);
+    assert!(!v.valid, "{:?}", v.evidence);
+    assert!(
+        v.reasons.iter().any(|w| w.contains("landmarks' fit")),
+        "{:?}",
+        v.reasons
+    );
+    // Without landmarks there is nothing to compare with.
+    let mut none = r;
+    none.preregistration = None;
+    let v = judge(&none, None, &criteria);
+    assert!(v.valid && v.evidence.landmark_angle_deg.is_none());
+}
