@@ -229,6 +229,16 @@ pub fn explore(
     }
 }
 
+/// A half turn is run only when the subset's trimmed RMS where it lands is at most this many
+/// times the best's on the subset, or [`HALF_TURN_SCREEN_FLOOR`] if more. Measured: the tibia's
+/// near-symmetric half turn lands at 0.25–0.33 mm (the answer's subset score 0.42–0.54 mm;
+/// `far_starts.rs`), the flips of the bundled femur and tibia at 2.3–7.6 mm, whose quick runs
+/// end at 1.5–3.9 mm, 15–40 times the answer's score: never a rival, and half the schedule's
+/// time when they ran.
+const HALF_TURN_SCREEN_FACTOR: f64 = 4.0;
+/// See [`HALF_TURN_SCREEN_FACTOR`], metres.
+const HALF_TURN_SCREEN_FLOOR: f64 = 1.5e-3;
+
 /// `m` when it scores below `bar` and below the champion so far; else the champion.
 fn better(m: Minimum, champion: Option<Minimum>, bar: f64) -> Option<Minimum> {
     if m.score < bar && champion.is_none_or(|c| m.score < c.score) {
@@ -325,7 +335,21 @@ impl<'a> Explorer<'a> {
         for k in 0..3 {
             let axis = model_axes.column(k).normalize();
             let turn = UnitQuaternion::from_scaled_axis(axis * std::f64::consts::PI);
-            let m = self.candidate(&(rotation_about(&model_centre, &turn) * from), best_sub);
+            let start = rotation_about(&model_centre, &turn) * from;
+            // A near-symmetry fits nearly as well where the turn lands; a flip does not, and
+            // its quick run (matching points far from the surface) is the costly kind.
+            let at_start = trimmed_rms(
+                self.surface,
+                &self.sub,
+                &start,
+                &self.search,
+                self.keep,
+                &mut self.scratch,
+            );
+            if at_start > (HALF_TURN_SCREEN_FACTOR * best_sub).max(HALF_TURN_SCREEN_FLOOR) {
+                continue;
+            }
+            let m = self.candidate(&start, best_sub);
             champion = better(m, champion, bar);
         }
         champion
