@@ -1,5 +1,5 @@
 //! The model surface the data are matched to: a kd-tree over the model points (kiddo's
-//! `ImmutableKdTree`, built once), per-point normals (from the file, from the mesh, or estimated
+//! immutable layout, built once), per-point normals (from the file, from the mesh, or estimated
 //! from neighbours), and — when the model is a mesh — exact closest points on the triangles.
 //!
 //! Closest point on the mesh, exactly: the nearest vertex `v` bounds the answer (`v` is on the
@@ -9,7 +9,21 @@
 
 use crate::Error;
 use crate::io::Model;
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use kiddo::SquaredEuclidean;
+
+/// kiddo's immutable kd-tree (`ImmutableKdTree`'s layout) with leaves of [`LEAF`] points:
+/// nearest-vertex queries are most of the protocol's time, and leaves of 8 rather than
+/// `ImmutableKdTree`'s 32 make the protocol 10–15% faster on the bundled models (leaves of 16:
+/// the same as 8; `cargo run --profile ci -p registration --example phases`).
+type Tree = kiddo::kd_tree::KdTree<
+    f64,
+    u32,
+    kiddo::Eytzinger,
+    kiddo::VecOfArenas<f64, u32, 3, LEAF>,
+    3,
+    LEAF,
+>;
+const LEAF: usize = 8;
 use nalgebra::{Matrix3, Point3, Vector3};
 use std::num::NonZero;
 
@@ -117,7 +131,7 @@ pub struct Surface {
     points: Vec<Point3<f64>>,
     normals: Vec<Vector3<f64>>,
     normal_source: NormalSource,
-    tree: ImmutableKdTree<f64, 3>,
+    tree: Tree,
     mesh: Option<Mesh>,
     spacing: f64,
 }
@@ -126,8 +140,8 @@ fn as_arrays(points: &[Point3<f64>]) -> Vec<[f64; 3]> {
     points.iter().map(|p| [p.x, p.y, p.z]).collect()
 }
 
-fn build_tree(points: &[Point3<f64>]) -> Result<ImmutableKdTree<f64, 3>, Error> {
-    ImmutableKdTree::new_from_slice(&as_arrays(points))
+fn build_tree(points: &[Point3<f64>]) -> Result<Tree, Error> {
+    Tree::new_from_slice(&as_arrays(points))
         .map_err(|_| Error::Degenerate("the kd-tree could not be built over the model points"))
 }
 
@@ -238,7 +252,7 @@ impl Surface {
                 })
             }
         };
-        let tree = ImmutableKdTree::new_from_slice(&p.points)
+        let tree = Tree::new_from_slice(&p.points)
             .map_err(|_| "the kd-tree could not be built over the model points")?;
         Ok(Surface {
             points,
