@@ -44,6 +44,17 @@ fn main() {
         for ext in ["ply", "stl"] {
             let model = read_model(&root.join(format!("data/bones/{bone}.{ext}"))).unwrap();
             let surface = Surface::new(&model).unwrap();
+            let build: Vec<f64> = (0..runs)
+                .map(|_| {
+                    let c0 = thread_cpu_s();
+                    std::hint::black_box(Surface::new(&model).unwrap());
+                    (thread_cpu_s() - c0) * 1e3
+                })
+                .collect();
+            println!(
+                "{bone}.{ext}: surface {:.2} ms (CPU, median)",
+                median(build)
+            );
             let case = root.join("data/cases").join(bone);
             let all = read_points(&case.join("data.csv")).unwrap();
             let init = Init::Landmarks {

@@ -12,9 +12,10 @@ use crate::io::Model;
 use kiddo::SquaredEuclidean;
 
 /// kiddo's immutable kd-tree (`ImmutableKdTree`'s layout) with leaves of [`LEAF`] points:
-/// nearest-vertex queries are most of the protocol's time, and leaves of 8 rather than
-/// `ImmutableKdTree`'s 32 make the protocol 10–15% faster on the bundled models (leaves of 16:
-/// the same as 8; `cargo run --profile ci -p registration --example phases`).
+/// nearest-vertex queries are most of the protocol's time, and leaves of 16 rather than
+/// `ImmutableKdTree`'s 32 make the protocol 10–15% faster on the bundled models for about the
+/// same build (leaves of 8: the same protocol, a build up to 0.5 ms slower;
+/// `cargo run --profile ci -p registration --example phases`).
 type Tree = kiddo::kd_tree::KdTree<
     f64,
     u32,
@@ -23,7 +24,7 @@ type Tree = kiddo::kd_tree::KdTree<
     3,
     LEAF,
 >;
-const LEAF: usize = 8;
+const LEAF: usize = 16;
 use nalgebra::{Matrix3, Point3, Vector3};
 use std::num::NonZero;
 
