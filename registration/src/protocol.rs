@@ -194,8 +194,9 @@ pub struct Registration {
     pub signed_distances: Vec<f64>,
     /// The restart scheme used.
     pub restart_scheme: Restarts,
-    /// The minima the schedule found (empty with the paper's restarts), the answer's own
-    /// included: what the verdict reads the restart spread from.
+    /// The minima the schedule found, the answer's own included (with the paper's restarts:
+    /// the answer's own, first, and what the half turns reached from it,
+    /// [`crate::restarts::half_turn_rivals`]): what the verdict reads the restart spread from.
     pub minima: Vec<Minimum>,
     /// Constraint analysis at the final estimate (inliers).
     pub diagnostics: Diagnostics,
