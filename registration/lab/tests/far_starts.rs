@@ -76,14 +76,33 @@ fn with(restarts: Restarts) -> Options {
     }
 }
 
+/// ICP and the outlier pass, no restarts: the wrong minimum of a far start, as it is.
+fn no_restarts() -> Options {
+    Options {
+        max_restarts: 0,
+        ..with(Restarts::Paper)
+    }
+}
+
+/// The verdict's detector alone: the RMS limit out of the way (residuals grow with cartilage
+/// and model error; the detector must not lean on them).
+fn detector_only() -> Criteria {
+    Criteria {
+        max_rms: 5e-3,
+        ..Criteria::default()
+    }
+}
+
+/// The tibia's plateau and what surrounds it, as a surgeon reaches them.
+const PLATEAU: [(u8, f64); 3] = [(1, 0.6), (2, 0.25), (3, 0.15)];
+
 #[test]
 fn the_schedule_escapes_far_starts_that_the_papers_restarts_cannot() {
     let b = synthetic::tibia();
     let surface = Surface::new(&lattice(&b)).unwrap();
-    let regions = [(1u8, 0.6), (2, 0.25), (3, 0.15)];
     let (mut ours, mut paper, mut n) = (0, 0, 0);
     for seed in 0..12 {
-        let c = case(&b, &regions, 90.0, 500 + seed);
+        let c = case(&b, &PLATEAU, 90.0, 500 + seed);
         let init = Init::Transform(c.start);
         let s = register(&surface, &c.data, &init, &with(Restarts::Schedule)).unwrap();
         let p = register(&surface, &c.data, &init, &with(Restarts::Paper)).unwrap();
@@ -100,13 +119,7 @@ fn the_schedule_escapes_far_starts_that_the_papers_restarts_cannot() {
 fn the_verdict_flags_a_wrong_minimum_and_passes_the_right_one() {
     let b = synthetic::tibia();
     let surface = Surface::new(&lattice(&b)).unwrap();
-    let regions = [(1u8, 0.6), (2, 0.25), (3, 0.15)];
-    // The detector alone: the RMS limit out of the way (residuals grow with cartilage and
-    // model error; the detector must not lean on them).
-    let criteria = Criteria {
-        max_rms: 5e-3,
-        ..Criteria::default()
-    };
+    let criteria = detector_only();
     // Plain ICP from far starts ends in wrong minima; the schedule from the same starts does not.
     let (mut wrong, mut wrong_flagged, mut right, mut right_flagged) = (0, 0, 0, 0);
     // Wrong minima the verdict passed, (seed, restarts): none. Until the half turns
@@ -114,14 +127,9 @@ fn the_verdict_flags_a_wrong_minimum_and_passes_the_right_one() {
     // 706; see `the_half_turns_expose_a_tibia_turned_about_its_shaft`).
     let mut missed = Vec::new();
     for seed in 0..8 {
-        let c = case(&b, &regions, 90.0, 700 + seed);
+        let c = case(&b, &PLATEAU, 90.0, 700 + seed);
         let init = Init::Transform(c.start);
-        // ICP and the outlier pass, no restarts: the wrong minimum of a far start, as it is.
-        let no_restarts = Options {
-            max_restarts: 0,
-            ..with(Restarts::Paper)
-        };
-        for opts in [no_restarts, with(Restarts::Schedule)] {
+        for opts in [no_restarts(), with(Restarts::Schedule)] {
             let r = register(&surface, &c.data, &init, &opts).unwrap();
             let v = judge(&r, None, &criteria);
             if within(&b, &r, &c.truth) {
@@ -172,23 +180,16 @@ fn the_verdict_flags_a_wrong_minimum_and_passes_the_right_one() {
 fn the_half_turns_expose_a_tibia_turned_about_its_shaft() {
     let b = synthetic::tibia();
     let surface = Surface::new(&lattice(&b)).unwrap();
-    let regions = [(1u8, 0.6), (2, 0.25), (3, 0.15)];
-    let criteria = Criteria {
-        max_rms: 5e-3,
-        ..Criteria::default()
-    };
+    let criteria = detector_only();
     let half_turned = |r: &Registration, c: &Case| {
         let e = error_transform(&r.model_from_data, &c.truth, &centroid(&b.fiducials));
         e.angle.to_degrees() > 179.0
     };
     for (seed, restarts) in [(701, 0), (701, 20), (706, 20)] {
-        let c = case(&b, &regions, 90.0, seed);
+        let c = case(&b, &PLATEAU, 90.0, seed);
         let init = Init::Transform(c.start);
         let base = if restarts == 0 {
-            Options {
-                max_restarts: 0,
-                ..with(Restarts::Paper)
-            }
+            no_restarts()
         } else {
             with(Restarts::Schedule)
         };
@@ -326,7 +327,7 @@ fn outliers_beyond_a_cropped_edge_are_removed() {
 fn the_verdict_refuses_an_answer_far_from_the_landmarks() {
     let b = synthetic::tibia();
     let surface = Surface::new(&lattice(&b)).unwrap();
-    let c = case(&b, &[(1u8, 0.6), (2, 0.25), (3, 0.15)], 0.0, 31);
+    let c = case(&b, &PLATEAU, 0.0, 31);
     // Four landmarks on the model, digitized 1.5 mm off: a fit a few degrees from the truth.
     let mut rng = ChaCha8Rng::seed_from_u64(32);
     let model: Vec<Point3<f64>> = [0, 2000, 5000, 9000]
