@@ -18,6 +18,7 @@
 use crate::geometry::{centroid, principal_spreads, rotation_about, transform_difference};
 use crate::icp::{IcpOptions, IcpOutcome, Scratch, icp_trimmed, trimmed_rms};
 use crate::surface::{Matching, Surface};
+use crate::verdict::{RIVAL_ANGLE, RIVAL_DISTANCE};
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 
 /// How the protocol looks for a better minimum once ICP has converged.
@@ -194,6 +195,7 @@ pub fn explore(
                 let rot = UnitQuaternion::from_scaled_axis(axis * level);
                 let m = x.candidate(
                     &(rotation_about(&centre, &rot) * best.model_from_data),
+                    &minimum(&best),
                     best_sub,
                 );
                 champion = better(m, champion, best.rms * s.improvement);
@@ -214,7 +216,7 @@ pub fn explore(
     // 1 mm (3.6 mm off at the fiducials; `far_starts.rs`), with no rival near the truth to
     // show it. From the truth, the half turns start in flipped basins and score far worse.
     if s.half_turns {
-        let champion = x.half_turns(&best.model_from_data, best.rms * s.improvement);
+        let champion = x.half_turns(&minimum(&best), best.rms * s.improvement);
         if let Some(refined) = champion.and_then(|c| x.refine(&c, &best)) {
             best = refined;
         }
@@ -238,6 +240,14 @@ pub fn explore(
 const HALF_TURN_SCREEN_FACTOR: f64 = 4.0;
 /// See [`HALF_TURN_SCREEN_FACTOR`], metres.
 const HALF_TURN_SCREEN_FLOOR: f64 = 1.5e-3;
+
+/// A run's outcome as a minimum (its trimmed score).
+fn minimum(o: &IcpOutcome) -> Minimum {
+    Minimum {
+        model_from_data: o.model_from_data,
+        score: o.rms,
+    }
+}
 
 /// `m` when it scores below `bar` and below the champion so far; else the champion.
 fn better(m: Minimum, champion: Option<Minimum>, bar: f64) -> Option<Minimum> {
@@ -263,6 +273,7 @@ struct Explorer<'a> {
     minima: Vec<Minimum>,
     restarts: usize,
     iterations: usize,
+    data_centroid: Point3<f64>,
 }
 
 /// The half-turn check alone, for an answer the schedule did not search (the paper's restarts,
@@ -279,11 +290,12 @@ pub fn half_turn_rivals(
 ) -> (Vec<Minimum>, usize, usize) {
     let mut x = Explorer::new(surface, data, icp, s);
     let score = trimmed_rms(surface, data, answer, &x.search, s.keep, &mut x.scratch);
-    x.minima.push(Minimum {
+    let home = Minimum {
         model_from_data: *answer,
         score,
-    });
-    x.half_turns(answer, 0.0);
+    };
+    x.minima.push(home);
+    x.half_turns(&home, 0.0);
     (x.minima, x.restarts, x.iterations)
 }
 
@@ -313,13 +325,15 @@ impl<'a> Explorer<'a> {
             minima: Vec::new(),
             restarts: 0,
             iterations: 0,
+            data_centroid: centroid(data),
         }
     }
 
     /// Quick runs from `from` turned half a turn about each of the model's principal axes
     /// through its centroid (as the bone's own near-symmetry would turn it); returns the
     /// best-scoring one below `bar`.
-    fn half_turns(&mut self, from: &Isometry3<f64>, bar: f64) -> Option<Minimum> {
+    fn half_turns(&mut self, home: &Minimum, bar: f64) -> Option<Minimum> {
+        let from = &home.model_from_data;
         let points = self.surface.points();
         let (_, model_axes) = principal_spreads(points);
         let model_centre = centroid(points);
@@ -349,7 +363,7 @@ impl<'a> Explorer<'a> {
             if at_start > (HALF_TURN_SCREEN_FACTOR * best_sub).max(HALF_TURN_SCREEN_FLOOR) {
                 continue;
             }
-            let m = self.candidate(&start, best_sub);
+            let m = self.candidate(&start, home, best_sub);
             champion = better(m, champion, bar);
         }
         champion
@@ -368,7 +382,11 @@ impl<'a> Explorer<'a> {
     }
 
     /// A quick run from `from`, scored by the trimmed RMS over all the data and kept.
-    fn candidate(&mut self, from: &Isometry3<f64>, best_sub: f64) -> Minimum {
+    /// A quick run from `from` that ends within the verdict's rival radius of `home` (the best
+    /// so far) has found `home`'s own minimum again: it takes `home`'s score without the
+    /// scoring pass (nothing that close is a rival, and it cannot beat a converged best by the
+    /// schedule's margin).
+    fn candidate(&mut self, from: &Isometry3<f64>, home: &Minimum, best_sub: f64) -> Minimum {
         let out = icp_trimmed(
             self.surface,
             &self.sub,
@@ -379,9 +397,16 @@ impl<'a> Explorer<'a> {
         );
         self.restarts += 1;
         self.iterations += out.iterations;
+        let (angle, distance) = transform_difference(
+            &out.model_from_data,
+            &home.model_from_data,
+            &(home.model_from_data * self.data_centroid),
+        );
         // Clearly worse on the subset: not a contender, and not a rival either.
         let score = if out.rms > 2.0 * best_sub {
             out.rms
+        } else if angle <= RIVAL_ANGLE && distance <= RIVAL_DISTANCE {
+            home.score
         } else {
             trimmed_rms(
                 self.surface,
