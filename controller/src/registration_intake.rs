@@ -203,10 +203,6 @@ pub struct RegistrationIntake {
     heartbeat_timeout_ns: u64,
 }
 
-fn index(bone: Bone) -> usize {
-    bone.index()
-}
-
 const BONES: [Bone; 2] = [Bone::Femur, Bone::Tibia];
 
 impl RegistrationIntake {
@@ -217,8 +213,8 @@ impl RegistrationIntake {
         let mut required = [false; 2];
         let mut models = [heapless::Vec::new(), heapless::Vec::new()];
         for b in bindings {
-            required[index(b.bone)] = true;
-            models[index(b.bone)] = b.models.clone();
+            required[b.bone.index()] = true;
+            models[b.bone.index()] = b.models.clone();
         }
         Self {
             slots: [BoneSlot::default(); 2],
@@ -230,12 +226,12 @@ impl RegistrationIntake {
 
     /// The slot of a bone.
     pub fn slot(&self, bone: Bone) -> &BoneSlot {
-        &self.slots[index(bone)]
+        &self.slots[bone.index()]
     }
 
     /// The bones the job needs.
     pub fn required(&self) -> impl Iterator<Item = Bone> + '_ {
-        BONES.into_iter().filter(|b| self.required[index(*b)])
+        BONES.into_iter().filter(|b| self.required[b.index()])
     }
 
     /// Polls the source for every required bone and returns what changed.
@@ -246,7 +242,7 @@ impl RegistrationIntake {
     ) -> heapless::Vec<IntakeEvent, MAX_EVENTS> {
         let mut events = heapless::Vec::new();
         for bone in BONES {
-            let i = index(bone);
+            let i = bone.index();
             if !self.required[i] {
                 continue;
             }
@@ -331,7 +327,7 @@ impl RegistrationIntake {
 
     /// Puts the newest registration of `bone` in use (the operator accepted it).
     pub fn accept(&mut self, bone: Bone) {
-        let s = &mut self.slots[index(bone)];
+        let s = &mut self.slots[bone.index()];
         s.in_use = s.latest;
     }
 
@@ -347,7 +343,7 @@ impl RegistrationIntake {
 
     /// The model identities a registration of `bone` may carry.
     pub fn models(&self, bone: Bone) -> &[ModelId] {
-        &self.models[index(bone)]
+        &self.models[bone.index()]
     }
 }
 
@@ -385,13 +381,13 @@ impl FixedRegistrations {
 
     /// Publishes `msg` on its bone's channel (delivered on the next poll).
     pub fn publish(&mut self, bone: Bone, msg: RegistrationMsg) {
-        self.msgs[index(bone)] = Some(msg);
-        self.pending[index(bone)] = true;
+        self.msgs[bone.index()] = Some(msg);
+        self.pending[bone.index()] = true;
     }
 
     /// Sets what the supervisor reports for `bone`.
     pub fn set_link(&mut self, bone: Bone, link: LinkStatus) {
-        self.links[index(bone)] = link;
+        self.links[bone.index()] = link;
     }
 }
 
@@ -403,7 +399,7 @@ impl Default for FixedRegistrations {
 
 impl RegistrationSource for FixedRegistrations {
     fn poll(&mut self, bone: Bone) -> Option<RegistrationMsg> {
-        let i = index(bone);
+        let i = bone.index();
         if std::mem::take(&mut self.pending[i]) {
             self.msgs[i]
         } else {
@@ -412,7 +408,7 @@ impl RegistrationSource for FixedRegistrations {
     }
 
     fn link(&self, bone: Bone) -> LinkStatus {
-        self.links[index(bone)]
+        self.links[bone.index()]
     }
 }
 
