@@ -237,7 +237,7 @@ impl ForceSensor for SimForceSensor {
         let seq = (tick & u64::from(u32::MAX)) as u32;
         let mut sensor = match self.fault {
             Some(FtFault::Frozen) => self.last.sensor,
-            _ => {
+            None | Some(FtFault::Stale | FtFault::Disconnected | FtFault::Spike { .. }) => {
                 let raw = self.raw(now_ns);
                 Wrench {
                     force_n: raw.force_n - self.tare.force_n,

@@ -422,7 +422,10 @@ impl SerialBoneMonitor {
             match fault {
                 FrameFault::Crc => self.stats.crc_errors += 1,
                 FrameFault::Header => self.stats.header_errors += 1,
-                _ => self.stats.content_errors += 1,
+                FrameFault::Content
+                | FrameFault::Status(_)
+                | FrameFault::Range(_)
+                | FrameFault::Jump(_) => self.stats.content_errors += 1,
             }
             self.bad_in_row = self.bad_in_row.saturating_add(1);
             if self.bad_in_row >= self.cfg.crc_burst {

@@ -372,7 +372,11 @@ impl<K: ToolKinematics> SimArm<K> {
                 self.delayed(now_ns.saturating_sub(delay))
                     .filter(|c| self.applied_at_ns.is_none_or(|t| c.at_ns > t))
             }
-            _ => Some(sent),
+            // No lag (any more): the command arrives now.
+            None
+            | Some((LinkFault::Lag { .. } | LinkFault::Down | LinkFault::FrozenFeedback, _)) => {
+                Some(sent)
+            }
         };
         let Some(c) = applied else {
             return Ok(()); // nothing new has come through: the servo keeps what it had

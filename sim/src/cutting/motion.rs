@@ -490,7 +490,8 @@ impl MotionState {
                     Translation3::from(velocity_m_s * (duration_ns as f64 * 1e-9 * s)),
                     UnitQuaternion::identity(),
                 ),
-                _ => continue,
+                // The monitor's faults: the bone stays put.
+                EventKind::MonitorDropout { .. } | EventKind::MonitorNoiseSpike { .. } => continue,
             };
             if s >= 1.0 {
                 settled = d * settled;
@@ -537,7 +538,8 @@ impl MotionState {
             match e.event.kind {
                 EventKind::MonitorDropout { .. } => dropout = true,
                 EventKind::MonitorNoiseSpike { translation_m, .. } => spike += translation_m,
-                _ => {}
+                // The bone's own motion: the monitor sees it truly.
+                EventKind::Slip { .. } | EventKind::Creep { .. } => {}
             }
         }
         (dropout, spike)

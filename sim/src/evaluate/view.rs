@@ -54,7 +54,7 @@ fn face_colour(
                 f64::from(deviation_mm) / scale_mm,
             )),
             Cell::Uncut => Some(tka_report::deviation::UNCUT_RGB),
-            _ => None,
+            Cell::Outside | Cell::NoBone | Cell::OtherPlane => None,
         };
     }
     None

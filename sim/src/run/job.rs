@@ -170,7 +170,13 @@ impl MeasuredStats {
             Mode::Executing | Mode::Paused if report.decision.outcome != safety::Outcome::Hold => {
                 ctl.position().map_or("holding", |p| p.segment)
             }
-            _ => "holding",
+            Mode::Executing
+            | Mode::Paused
+            | Mode::Boot
+            | Mode::Idle
+            | Mode::Ready
+            | Mode::Done
+            | Mode::ShuttingDown => "holding",
         };
         let Some(row) = self.rows.iter_mut().find(|r| r.activity == activity) else {
             return;

@@ -110,15 +110,21 @@ impl Tracker<'_> {
             let q = match *q_prev {
                 Some(qp) => {
                     let r = arm.ik_nearest(&target, &qp, &self.ik_opts).map_err(|e| {
-                        let reason = match (e, arm.ik(&target, config)) {
-                            (
-                                IkError::OutsideLimits | IkError::ConfigurationUnavailable,
-                                Some(q),
-                            ) => {
-                                // Report the joint that leaves its range, at its tracked angle.
-                                let near = l.wrap_near(&q, &qp, -10.0).unwrap_or(q);
-                                outside_reason(arm, &near, opts)
+                        let reason = match e {
+                            IkError::OutsideLimits | IkError::ConfigurationUnavailable => {
+                                match arm.ik(&target, config) {
+                                    // Report the joint that leaves its range, at its tracked
+                                    // angle.
+                                    Some(q) => {
+                                        let near = l.wrap_near(&q, &qp, -10.0).unwrap_or(q);
+                                        outside_reason(arm, &near, opts)
+                                    }
+                                    None => ReachReason::Unreachable,
+                                }
                             }
+                            IkError::NonFinite | IkError::Unreachable => ReachReason::Unreachable,
+                            // `IkError` is `#[non_exhaustive]` (another crate): a wildcard is
+                            // required.
                             _ => ReachReason::Unreachable,
                         };
                         self.fail(mv, p_ct, reason)

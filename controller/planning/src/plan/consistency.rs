@@ -37,7 +37,7 @@ pub(super) fn check_chamfer(
             }
             return Ok(());
         }
-        _ => return Ok(()),
+        PlaneKind::Distal | PlaneKind::Tibial | PlaneKind::Other => return Ok(()),
     };
     let field = format!("planes[{i}].normal");
     let (Some(d), Some(o)) = (

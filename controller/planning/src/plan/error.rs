@@ -44,7 +44,7 @@ impl PlanError {
     pub fn field(&self) -> Option<&str> {
         match self {
             PlanError::Field { field, .. } => Some(field),
-            _ => None,
+            PlanError::Io { .. } | PlanError::Syntax { .. } => None,
         }
     }
 }

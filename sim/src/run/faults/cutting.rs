@@ -360,7 +360,14 @@ pub(super) fn gate_stop(
 ) -> Expect {
     let ramp = match reaction {
         Reaction::StopCat0 => c.brake_s(),
-        _ => c.controlled_stop_s(),
+        Reaction::StopCat1
+        | Reaction::StopCat2
+        | Reaction::Pause
+        | Reaction::FaultHold
+        | Reaction::ServoWatchdog
+        | Reaction::SlowedAtLimit
+        | Reaction::Refusal
+        | Reaction::RidesThrough => c.controlled_stop_s(),
     };
     Expect {
         fault,

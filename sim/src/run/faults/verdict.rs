@@ -199,7 +199,11 @@ pub struct Log {
 fn kept(line: &LogLine) -> bool {
     match line {
         LogLine::Cycle(c) => !c.reason.is_empty(),
-        _ => true,
+        LogLine::Transition { .. }
+        | LogLine::Refused { .. }
+        | LogLine::Note { .. }
+        | LogLine::Summary { .. }
+        | LogLine::Other => true,
     }
 }
 
@@ -210,7 +214,9 @@ impl Log {
             .iter()
             .filter(|t| match t {
                 Telemetry::Cycle(c) => !c.reason.is_empty(),
-                _ => true,
+                Telemetry::Transition { .. }
+                | Telemetry::Refused { .. }
+                | Telemetry::Note { .. } => true,
             })
             .filter_map(|t| serde_json::to_value(t).ok())
             .filter_map(|v| serde_json::from_value::<LogLine>(v).ok())

@@ -313,7 +313,9 @@ impl<'a> Script<'a> {
             let (reason, category) = match (d.outcome, d.first) {
                 (Outcome::Stop(c), Some(r)) => (r.code(), c.code()),
                 (Outcome::Stop(c), None) => ("stop", c.code()),
-                _ => (ctl.stop_reason().unwrap_or("stop"), "hold"),
+                (Outcome::Pass | Outcome::Scale | Outcome::Hold, _) => {
+                    (ctl.stop_reason().unwrap_or("stop"), "hold")
+                }
             };
             let (cause_ns, odo, speed) = self.event.filter(|e| e.0 <= now_ns).unwrap_or((
                 now_ns,
