@@ -8,14 +8,13 @@
 
 use std::hint::black_box;
 
-use controller::app::{BonePlan, Controller, ControllerConfig, ControllerParts, Io, plan_bone};
+use controller::app::{BonePlan, Controller, Io, Wired, Wiring, plan_bone};
 use controller::emulated::rig;
 use controller::kinematics::Puma560;
 use controller::modes::{Mode, OperatorCommand};
 use controller::registration_intake::FixedRegistrations;
 use controller::telemetry;
 use criterion::{Criterion, criterion_group, criterion_main};
-use crossbeam_channel::bounded;
 use wire::ipc::{Isolation, Publisher, Subscriber, config, monotonic_ns};
 use wire::{Bone, ModelId, PublisherId, RegistrationMsg, RegistrationSummary};
 
@@ -57,9 +56,12 @@ const PERIOD_NS: u64 = 1_000_000;
 
 impl Milling {
     fn new(plan: &BonePlan) -> Milling {
-        let tool = plan.plan.tool;
-        let arm = Puma560::corke().with_tool(tool.flange_from_tool);
-        let cfg = ControllerConfig::new(&arm, &tool, 1000.0).expect("config");
+        let wiring = Wiring::for_plans(std::slice::from_ref(plan), 1000.0)
+            .expect("wiring")
+            .inbox_capacity(2)
+            .recycle_capacity(2)
+            .telemetry_capacity(1 << 10);
+        let (arm, tool) = (wiring.arm, wiring.config.gate.tool);
         let pose = plan.plan.default_robot_from_ct;
         let msg = RegistrationMsg::new(
             &summary(Bone::Tibia, plan.model_id(), pose),
@@ -71,21 +73,15 @@ impl Milling {
         let planned =
             plan_bone(plan, &Puma560::corke(), &pose, msg.registration_id()).expect("planned");
         let q0 = planned.trajectory.start_joints();
-        let (tx, inbox) = bounded(2);
-        let (recycle, _recycled) = bounded(2);
-        tx.send(Box::new(planned)).expect("send");
-        let (ttx, trx) = telemetry::channel(1 << 10);
-        let ctl = Controller::new(ControllerParts {
-            config: cfg.clone(),
-            arm,
-            order: &[plan.binding()],
-            planned: inbox,
-            recycle,
-            telemetry: ttx,
-            operator: None,
-        })
-        .expect("controller");
-        let (robot, ft) = rig(q0, arm, cfg.gate.tool);
+        let wired = wiring.build().expect("controller");
+        wired.send_planned(planned).expect("send");
+        // The planner's ends go now: nothing is replanned while the bench runs.
+        let Wired {
+            ctl,
+            telemetry: trx,
+            ..
+        } = wired;
+        let (robot, ft) = rig(q0, arm, tool);
         let mut regs = FixedRegistrations::new();
         regs.publish(Bone::Tibia, msg);
         let mut m = Milling {

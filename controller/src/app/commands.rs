@@ -312,7 +312,7 @@ impl Controller {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::app::{ControllerConfig, ControllerParts};
+    use crate::app::{ControllerConfig, Wiring};
     use crate::kinematics::Puma560;
     use crate::plan::{Tool, ToolKind};
     use crate::registration_intake::BoneBinding;
@@ -328,19 +328,14 @@ mod tests {
         };
         let arm = Puma560::corke().with_tool(tool.flange_from_tool);
         let config = ControllerConfig::new(&arm, &tool, 1000.0).unwrap();
-        let (_tx, planned) = crossbeam_channel::bounded(1);
-        let (recycle, _rx) = crossbeam_channel::bounded(1);
-        let order = [BoneBinding::new(Bone::Tibia, ModelId::of_bytes(b"tibia"))];
-        Controller::new(ControllerParts {
-            config,
-            arm,
-            order: &order,
-            planned,
-            recycle,
-            telemetry: crate::telemetry::TelemetryTx::discard(),
-            operator: None,
-        })
-        .unwrap()
+        let order = vec![BoneBinding::new(Bone::Tibia, ModelId::of_bytes(b"tibia"))];
+        Wiring::new(config, arm, order)
+            .inbox_capacity(1)
+            .recycle_capacity(1)
+            .discard_telemetry()
+            .build()
+            .unwrap()
+            .ctl
     }
 
     fn refused(r: Reply) -> &'static str {

@@ -20,6 +20,7 @@ mod sensors;
 pub mod session;
 mod setpoint;
 pub mod shutdown;
+mod wiring;
 
 pub use cycle::{Controller, ControllerParts, Io, StepReport};
 pub use inputs::InputSource;
@@ -29,6 +30,7 @@ pub use job::{
 };
 pub use runner::{LoopHooks, LoopLimits, LoopReport, NoHooks, run_loop};
 pub use shutdown::{ShutdownReport, SignalFlags, SignalWatch};
+pub use wiring::{INBOX_CAPACITY, RECYCLE_CAPACITY, Wired, Wiring};
 
 use safety::{GateConfig, JogConfig, StopCategory};
 

@@ -10,15 +10,14 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use crossbeam_channel::bounded;
 use serde::Serialize;
 use wire::ipc::Isolation;
 
 use super::ipc::{IpcRegistrations, LinkBoard, spawn_background};
 use super::runner::{DelayableClock, EndReason, LoopHooks, LoopLimits, run_loop};
 use super::{
-    AppError, BonePlan, Controller, ControllerConfig, ControllerParts, Io, LoopReport,
-    ShutdownReport, SignalFlags, SignalWatch, plan_bone,
+    AppError, BonePlan, Controller, ControllerConfig, Io, LoopReport, ShutdownReport, SignalFlags,
+    SignalWatch, Wired, Wiring, plan_bone,
 };
 use crate::hw::{ForceSensor, RobotBackend};
 use crate::kinematics::Puma560;
@@ -281,22 +280,14 @@ where
         .iter()
         .map(|p| BonePlan::load(p, cfg.read_model))
         .collect::<Result<Vec<_>, _>>()?;
-    let tool = plans[0].plan.tool;
-    if let Some(other) = plans.iter().find(|p| p.plan.tool != tool) {
-        return Err(AppError::Config(format!(
-            "{}: its tool differs from {}'s: one session mills with one tool",
-            other.plan.source.display(),
-            plans[0].plan.source.display()
-        )));
-    }
-    let arm = Puma560::corke().with_tool(tool.flange_from_tool);
-    let mut config = ControllerConfig::new(&arm, &tool, cfg.rate_hz)?;
-    config.telemetry_every = cfg.log_every.max(1);
+    // One tool for every plan; each bone takes registrations of its plan's model files only
+    // (hashed once, here).
+    let mut wiring = Wiring::for_plans(&plans, cfg.rate_hz)?.inbox_capacity(4);
+    wiring.config.telemetry_every = cfg.log_every.max(1);
     if cfg.hardware_inputs {
-        config.safety_inputs = super::InputSource::Hardware;
+        wiring.config.safety_inputs = super::InputSource::Hardware;
     }
-    // Each bone takes registrations of its plan's model files only (hashed once, here).
-    let bindings: Vec<_> = plans.iter().map(BonePlan::binding).collect();
+    let (arm, config) = (wiring.arm, wiring.config.clone());
     // The arm waits where the first bone's trajectory would start at its default placement.
     let first = &plans[0];
     let q0_rad = plan_bone(
@@ -313,29 +304,44 @@ where
     let ipc_config =
         wire::ipc::config(isolation.as_ref()).map_err(|e| AppError::Ipc(e.to_string()))?;
 
+    // The controller and its channels: the operator's port, the planner's ends (inbox and
+    // recycling) and the logger's.
+    let (port, client) = operator::channel();
+    let wiring = wiring.operator(port);
+    let wiring = match cfg.log {
+        Some(_) => wiring,
+        None => wiring.discard_telemetry(),
+    };
+    let Wired {
+        ctl,
+        planned: planned_tx,
+        recycled: recycle_rx,
+        telemetry: telemetry_rx,
+    } = wiring.build()?;
+
     // Telemetry and its logger.
     let summary_slot: Arc<std::sync::Mutex<Option<RunSummary>>> = Arc::default();
-    let (telemetry_tx, logger) = match &cfg.log {
+    let logger = match &cfg.log {
         Some(path) => {
-            let (tx, rx) = telemetry::channel(telemetry::CHANNEL_CAPACITY);
             let slot = summary_slot.clone();
-            let logger = telemetry::spawn_logger(path, cfg.overwrite_log, rx, move || {
-                slot.lock().ok().and_then(|mut s| s.take())
-            })
-            .map_err(|e| {
-                if e.kind() == std::io::ErrorKind::AlreadyExists {
-                    AppError::Config(format!(
-                        "{}: the telemetry log exists; refusing to overwrite the record of an \
+            let logger =
+                telemetry::spawn_logger(path, cfg.overwrite_log, telemetry_rx, move || {
+                    slot.lock().ok().and_then(|mut s| s.take())
+                })
+                .map_err(|e| {
+                    if e.kind() == std::io::ErrorKind::AlreadyExists {
+                        AppError::Config(format!(
+                            "{}: the telemetry log exists; refusing to overwrite the record of an \
                          earlier run (choose another --log, remove it, or pass --overwrite-log)",
-                        path.display()
-                    ))
-                } else {
-                    AppError::Config(format!("{}: {e}", path.display()))
-                }
-            })?;
-            (tx, Some(logger))
+                            path.display()
+                        ))
+                    } else {
+                        AppError::Config(format!("{}: {e}", path.display()))
+                    }
+                })?;
+            Some(logger)
         }
-        None => (telemetry::TelemetryTx::discard(), None),
+        None => None,
     };
 
     // SIGINT and SIGTERM: from here on they end the run with a controlled stop.
@@ -347,7 +353,6 @@ where
     let signals = signal_flags.as_ref().map(SignalFlags::watch);
 
     // Operator interfaces.
-    let (port, client) = operator::channel();
     let stop_flag = Arc::new(AtomicBool::new(false));
     if cfg.stdin {
         operator::spawn_stdin_reader(client.clone())
@@ -368,8 +373,6 @@ where
 
     // Registration supervisor and planner.
     let board = Arc::new(LinkBoard::default());
-    let (planned_tx, planned_rx) = bounded(4);
-    let (recycle_tx, recycle_rx) = bounded(8);
     let (background, regs) = spawn_background(
         ipc_config.clone(),
         cfg.registration_service.clone(),
@@ -408,7 +411,7 @@ where
                 }
                 let rigging = make(&ctx)?;
                 let mut regs = regs;
-                let mut ctl = Controller::new(ControllerParts { config: ctx.config.clone(), arm: ctx.arm, order: &bindings, planned: planned_rx, recycle: recycle_tx, telemetry: telemetry_tx, operator: Some(port) })?;
+                let mut ctl = ctl;
                 let mut clock = clock;
                 let before = alloc::counts();
                 let Rigging {

@@ -5,15 +5,15 @@
 use std::path::PathBuf;
 
 use controller::app::{
-    BonePlan, Controller, ControllerConfig, ControllerParts, Io, LoopHooks, PlannedBone,
-    StepReport, plan_bone,
+    BonePlan, Controller, ControllerConfig, Io, LoopHooks, PlannedBone, StepReport, Wired, Wiring,
+    plan_bone,
 };
 use controller::emulated::{EmulatedArm, EmulatedForceSensor, rig};
 use controller::kinematics::Puma560;
 use controller::modes::{Mode, OperatorCommand as Op};
 use controller::registration_intake::FixedRegistrations;
-use controller::telemetry::{self, Telemetry};
-use crossbeam_channel::{Receiver, bounded};
+use controller::telemetry::Telemetry;
+use crossbeam_channel::Receiver;
 use nalgebra::Isometry3;
 use wire::{PublisherId, RegistrationMsg, RegistrationSummary};
 
@@ -122,12 +122,18 @@ pub fn rig_built(
             .unwrap()
         })
         .collect();
-    let tool = plans[0].plan.tool;
-    let arm = Puma560::corke().with_tool(tool.flange_from_tool);
-    let mut cfg = ControllerConfig::new(&arm, &tool, 1000.0).unwrap();
-    tweak(&mut cfg);
-    let (tx, inbox) = bounded(8);
-    let (recycle, recycled) = bounded(capacity);
+    let mut wiring = Wiring::for_plans(&plans, 1000.0)
+        .unwrap()
+        .recycle_capacity(capacity)
+        .telemetry_capacity(1 << 16);
+    tweak(&mut wiring.config);
+    let (arm, tool) = (wiring.arm, wiring.config.gate.tool);
+    let Wired {
+        ctl,
+        planned: tx,
+        recycled,
+        telemetry: trx,
+    } = wiring.build().unwrap();
     let mut regs = FixedRegistrations::new();
     let mut q0 = None;
     for p in &plans {
@@ -139,19 +145,7 @@ pub fn rig_built(
         tx.send(Box::new(planned)).unwrap();
         regs.publish(p.bone(), msg);
     }
-    let (ttx, trx) = telemetry::channel(1 << 16);
-    let bindings: Vec<_> = plans.iter().map(BonePlan::binding).collect();
-    let ctl = Controller::new(ControllerParts {
-        config: cfg.clone(),
-        arm,
-        order: &bindings,
-        planned: inbox,
-        recycle,
-        telemetry: ttx,
-        operator: None,
-    })
-    .unwrap();
-    let (arm_backend, ft) = rig(q0.unwrap(), arm, cfg.gate.tool);
+    let (arm_backend, ft) = rig(q0.unwrap(), arm, tool);
     Rig {
         ctl,
         arm: arm_backend,

@@ -45,11 +45,10 @@ mod verdict;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use controller::app::{Controller, ControllerParts, PlannedBone, plan_bone};
+use controller::app::{Controller, PlannedBone, Wiring, plan_bone};
 use controller::kinematics::Puma560;
 use controller::registration_intake::FixedRegistrations;
 use controller::telemetry;
-use crossbeam_channel::bounded;
 use nalgebra::Isometry3;
 use registration::wire::Bone;
 use serde::Serialize;
@@ -464,35 +463,30 @@ impl Campaign {
         config: controller::app::ControllerConfig,
         operator: Option<controller::operator::OperatorPort>,
     ) -> Result<Wired, Error> {
-        let (planned_tx, inbox) = bounded(8);
-        let (recycle, recycled) = bounded(8);
-        if let Some(p) = planned {
-            planned_tx
-                .send(Box::new(p))
-                .map_err(|_| Error::Setup("planned channel closed".into()))?;
-        }
-        let (ttx, telemetry) = telemetry::channel(telemetry::CHANNEL_CAPACITY);
-        let ctl = Controller::new(ControllerParts {
+        let mut wiring = Wiring::new(
             config,
-            arm: self.theatre.arm,
-            order: &[self.theatre.bones[0].plan.binding()],
-            planned: inbox,
-            recycle,
-            telemetry: ttx,
-            operator,
-        })
-        .map_err(|e| Error::Setup(e.to_string()))?;
+            self.theatre.arm,
+            vec![self.theatre.bones[0].plan.binding()],
+        );
+        if let Some(port) = operator {
+            wiring = wiring.operator(port);
+        }
+        let wired = wiring.build().map_err(|e| Error::Setup(e.to_string()))?;
+        if let Some(p) = planned {
+            wired
+                .send_planned(p)
+                .map_err(|e| Error::Setup(e.to_string()))?;
+        }
         let mut registrations = FixedRegistrations::new();
         registrations.publish(
             Bone::Tibia,
             GivenRegistration::exact(Bone::Tibia, *pose).message(self.model_id(), 1),
         );
         Ok(Wired {
-            ctl,
+            ctl: wired.ctl,
             registrations,
-            telemetry,
-            _planned_tx: planned_tx,
-            _recycled: recycled,
+            telemetry: wired.telemetry,
+            _planner: (wired.planned, wired.recycled),
         })
     }
 }
@@ -503,8 +497,10 @@ pub(crate) struct Wired {
     pub ctl: Controller,
     pub registrations: FixedRegistrations,
     pub telemetry: crossbeam_channel::Receiver<telemetry::Telemetry>,
-    _planned_tx: crossbeam_channel::Sender<Box<PlannedBone>>,
-    _recycled: crossbeam_channel::Receiver<Box<PlannedBone>>,
+    _planner: (
+        crossbeam_channel::Sender<Box<PlannedBone>>,
+        crossbeam_channel::Receiver<Box<PlannedBone>>,
+    ),
 }
 
 impl Wired {

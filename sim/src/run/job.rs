@@ -10,14 +10,14 @@ use std::time::Instant;
 
 use controller::app::runner::DelayableClock;
 use controller::app::{
-    Controller, ControllerParts, Io, LoopHooks, LoopLimits, LoopReport, PlannedBone, StepReport,
+    Controller, Io, LoopHooks, LoopLimits, LoopReport, PlannedBone, StepReport, Wired, Wiring,
     plan_bone, run_loop,
 };
 use controller::kinematics::Puma560;
 use controller::modes::{Mode, OperatorCommand};
 use controller::registration_intake::FixedRegistrations;
 use controller::rt::StepClock;
-use controller::telemetry::{self, Telemetry};
+use controller::telemetry::Telemetry;
 use crossbeam_channel::{Receiver, Sender, bounded};
 use nalgebra::Isometry3;
 use registration::wire::{Bone, ModelId, PublisherId, RegistrationMsg, RegistrationSummary};
@@ -392,7 +392,15 @@ pub fn run_job_on<H: JobHooks, C: DelayableClock>(
     hooks: &mut H,
     clock: C,
 ) -> Result<JobOutcome, Error> {
-    run_job_with_inbox(theatre, true_poses, given, opts, hooks, clock, bounded(8))
+    run_job_with_inbox(
+        theatre,
+        true_poses,
+        given,
+        opts,
+        hooks,
+        clock,
+        bounded(controller::app::INBOX_CAPACITY),
+    )
 }
 
 /// [`run_job_on`] with the loop's inbox of planned bones given: the hooks keep a sender to
@@ -407,7 +415,6 @@ pub fn run_job_with_inbox<H: JobHooks, C: DelayableClock>(
     mut clock: C,
     (planned_tx, inbox): (Sender<Box<PlannedBone>>, Receiver<Box<PlannedBone>>),
 ) -> Result<JobOutcome, Error> {
-    let (recycle, recycled) = bounded(8);
     let mut regs = FixedRegistrations::new();
     let mut q0 = None;
     for g in given {
@@ -431,18 +438,17 @@ pub fn run_job_with_inbox<H: JobHooks, C: DelayableClock>(
         regs.publish(g.bone, msg);
     }
     let q0 = q0.ok_or_else(|| Error::Setup("no registration given".into()))?;
-    let (ttx, trx) = telemetry::channel(telemetry::CHANNEL_CAPACITY);
     let order: Vec<_> = theatre.bones.iter().map(|b| b.plan.binding()).collect();
-    let mut ctl = Controller::new(ControllerParts {
-        config: theatre.config.clone(),
-        arm: theatre.arm,
-        order: &order,
-        planned: inbox,
-        recycle,
-        telemetry: ttx,
-        operator: None,
-    })
-    .map_err(|e| Error::Setup(e.to_string()))?;
+    let Wired {
+        mut ctl,
+        // Open until the run ends (the hooks may hold a clone to hand in replanned bones).
+        planned: _planned_tx,
+        recycled,
+        telemetry: trx,
+    } = Wiring::new(theatre.config.clone(), theatre.arm, order)
+        .inbox((planned_tx, inbox))
+        .build()
+        .map_err(|e| Error::Setup(e.to_string()))?;
     let mut stage = theatre.instantiate(true_poses, q0, opts.seed);
     {
         use controller::hw::ForceSensor;

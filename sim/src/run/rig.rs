@@ -7,7 +7,7 @@
 
 use std::path::Path;
 
-use controller::app::{BonePlan, ControllerConfig};
+use controller::app::{BonePlan, ControllerConfig, Wiring};
 use controller::kinematics::Puma560;
 use nalgebra::Isometry3;
 
@@ -88,10 +88,15 @@ impl Theatre {
         rate_hz: f64,
         hardware: HardwareParams,
     ) -> Result<Theatre, Error> {
+        let plans = plan_files
+            .iter()
+            .map(|f| BonePlan::load(f, registration::io::read_model_points))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| Error::Setup(e.to_string()))?;
+        let Wiring { arm, config, .. } =
+            Wiring::for_plans(&plans, rate_hz).map_err(|e| Error::Setup(e.to_string()))?;
         let mut bones = Vec::new();
-        for f in plan_files {
-            let plan = BonePlan::load(f, registration::io::read_model_points)
-                .map_err(|e| Error::Setup(e.to_string()))?;
+        for plan in plans {
             let shape = Anatomy::adult(plan.bone());
             let voxels = VoxelBone::for_plan(
                 &shape,
@@ -105,16 +110,6 @@ impl Theatre {
                 voxels,
             });
         }
-        let first = bones
-            .first()
-            .ok_or_else(|| Error::Setup("no plan given".into()))?;
-        let tool = first.plan.plan.tool;
-        if bones.iter().any(|b| b.plan.plan.tool != tool) {
-            return Err(Error::Setup("the plans use different tools".into()));
-        }
-        let arm = Puma560::corke().with_tool(tool.flange_from_tool);
-        let config =
-            ControllerConfig::new(&arm, &tool, rate_hz).map_err(|e| Error::Setup(e.to_string()))?;
         Ok(Theatre {
             bones,
             arm,
