@@ -7,7 +7,7 @@
 //! The world applies the motion to the bone itself ([`crate::cutting::VoxelBone::set_robot_from_ct`]),
 //! so the moved bone is what the burr cuts, what the height maps of its planes record (they
 //! live in the bone's CT frame: the evaluation measures against the *moved* planned planes)
-//! and what a digitizer touches. The simulated bone-motion monitor ([`crate::monitor`]) reads
+//! and what a digitizer touches. The simulated bone-motion monitor ([`crate::SimBoneMonitor`]) reads
 //! the same state, and the script's monitor faults (dropouts, noise spikes) act on it.
 //!
 //! A bone's displacement `D` is a rigid transform of the robot frame: its true pose is
