@@ -29,87 +29,67 @@ impl Exec {
             0.0
         };
         let pending = core::mem::replace(&mut self.pending, Pending::None);
-        match (self.phase, pending) {
-            (
-                Phase::Transfer {
-                    bone, mv, t, s, to, ..
-                },
-                Pending::Transfer { t: t_req },
-            ) => {
-                let t = t + scale * (t_req - t);
-                if t >= mv.duration_s() {
+        match (&mut self.phase, pending) {
+            (Phase::Transfer { bone, mv, t, s, .. }, Pending::Transfer { t: t_req }) => {
+                *t = released(*t, t_req, scale);
+                if *t >= mv.duration_s() {
                     self.phase = Phase::Follow {
-                        bone,
-                        s,
+                        bone: *bone,
+                        s: *s,
                         cursor: Cursor::default(),
                     };
-                } else {
-                    self.phase = Phase::Transfer { bone, mv, t, s, to };
                 }
             }
             (
                 Phase::Retreat {
                     bone,
-                    from,
-                    to,
                     t,
                     duration_s,
                     s,
                     q_to,
+                    ..
                 },
                 Pending::Retreat { t: t_req },
             ) => {
-                let t = t + scale * (t_req - t);
-                self.phase = if t >= duration_s {
-                    transfer(bone, q_now, s, &q_to, arm, cfg)
-                } else {
-                    Phase::Retreat {
-                        bone,
-                        from,
-                        to,
-                        t,
-                        duration_s,
-                        s,
-                        q_to,
-                    }
-                };
+                *t = released(*t, t_req, scale);
+                if *t >= *duration_s {
+                    self.phase = transfer(*bone, q_now, *s, q_to, arm, cfg);
+                }
             }
-            (Phase::Follow { bone, s, .. }, Pending::Follow { s: s_req, cursor }) => {
-                let s = s + scale * (s_req - s);
+            (
+                Phase::Follow { bone, s, cursor },
+                Pending::Follow {
+                    s: s_req,
+                    cursor: c_req,
+                },
+            ) => {
+                let (bone, s_new) = (*bone, released(*s, s_req, scale));
                 let Some(p) = active[bone.index()].as_deref() else {
                     return false;
                 };
-                if s >= p.trajectory.duration_s() {
+                if s_new >= p.trajectory.duration_s() {
                     return self.next_bone(bone, q_now, active, order, arm, cfg);
                 }
-                self.phase = Phase::Follow { bone, s, cursor };
+                (*s, *cursor) = (s_new, c_req);
             }
             (
                 Phase::Rejoin {
                     bone,
-                    from,
                     s,
                     t,
                     duration_s,
+                    ..
                 },
                 Pending::Rejoin { t: t_req },
             ) => {
-                let t = t + scale * (t_req - t);
-                self.phase = if t >= duration_s {
-                    Phase::Follow {
-                        bone,
-                        s,
+                *t = released(*t, t_req, scale);
+                if *t >= *duration_s {
+                    self.phase = Phase::Follow {
+                        bone: *bone,
+                        s: *s,
                         cursor: Cursor::default(),
-                    }
-                } else {
-                    Phase::Rejoin {
-                        bone,
-                        from,
-                        s,
-                        t,
-                        duration_s,
-                    }
-                };
+                    };
+                }
             }
             // A phase with a request of another kind, or none: nothing to commit.
             (
@@ -154,5 +134,23 @@ impl Exec {
                 true
             }
         }
+    }
+}
+
+/// Where a move's clock stands once the gate released the share `scale` of the step from `t`
+/// to `t_req` (0: none of it, 1: all of it).
+fn released(t: f64, t_req: f64, scale: f64) -> f64 {
+    t + scale * (t_req - t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_released_share_of_a_step_moves_the_clock_that_far() {
+        assert_eq!(released(2.0, 2.5, 0.0), 2.0);
+        assert_eq!(released(2.0, 2.5, 1.0), 2.5);
+        assert_eq!(released(2.0, 2.5, 0.5), 2.25);
     }
 }
