@@ -3,8 +3,10 @@
 //! iceoryx2 interfaces, the registration supervisor and planner, the real-time set-up, and the
 //! loop thread itself — started in order and stopped in reverse.
 //!
-//! The backends are built by a factory *inside* the loop thread, because serial drivers and the
-//! simulator's world are not `Send` (and iceoryx2 ports must live in the thread that uses them).
+//! The controller is wired ([`super::Wiring`]) before any thread starts, its channels' far ends
+//! handed to the planner and the logger, and moved into the loop thread. The backends are built
+//! by a factory *inside* the loop thread, because serial drivers and the simulator's world are
+//! not `Send` (and iceoryx2 ports must live in the thread that uses them).
 
 use std::path::PathBuf;
 use std::sync::Arc;
