@@ -71,7 +71,10 @@ impl<'a> MotionContext<'a> {
     pub fn constraint(&self) -> Option<&'a CutConstraint> {
         match *self {
             MotionContext::Cutting(c) | MotionContext::Jog(JogMode::InPlane(c)) => Some(c),
-            _ => None,
+            MotionContext::Idle
+            | MotionContext::Rapid
+            | MotionContext::CuttingUnconstrained
+            | MotionContext::Jog(JogMode::Free | JogMode::TranslationOnly) => None,
         }
     }
 
