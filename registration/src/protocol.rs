@@ -31,8 +31,9 @@ use std::time::Instant;
 /// A search minimum this close to where least squares ended is in the answer's own basin (the
 /// schedule's quick runs stop within a degree or two of it, and the outlier pass moves the
 /// estimate by tenths of a degree): it takes the layer fit's pose and score without refitting.
-/// The verdict's rival radius ([`crate::verdict::RIVAL_ANGLE`], [`crate::verdict::RIVAL_DISTANCE`]):
-/// nothing this close can be a rival. Radians, and metres at the data centroid.
+/// The verdict's rival radius ([`crate::verdict::RIVAL_ANGLE`],
+/// [`crate::verdict::RIVAL_DISTANCE`]): nothing this close can be a rival. Radians, and metres
+/// at the data centroid.
 const SAME_MINIMUM_ANGLE: f64 = crate::verdict::RIVAL_ANGLE;
 const SAME_MINIMUM_DISTANCE: f64 = crate::verdict::RIVAL_DISTANCE;
 

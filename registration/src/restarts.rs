@@ -177,15 +177,11 @@ pub fn explore(
     let mut best = icp_trimmed(surface, data, start, &x.search, s.keep, &mut x.scratch);
     let first_icp_s = t0.elapsed().as_secs_f64();
     x.iterations += best.iterations;
-    x.minima.push(Minimum {
-        model_from_data: best.model_from_data,
-        score: best.rms,
-    });
+    x.minima.push(minimum(&best));
     let (_, axes) = principal_spreads(data);
-    let data_centroid = centroid(data);
     for _round in 0..=s.max_rounds {
         let best_sub = x.subset_score(&best);
-        let centre = best.model_from_data * data_centroid;
+        let centre = best.model_from_data * x.data_centroid;
         // The data's principal axes, in the model frame.
         let frame = best.model_from_data.rotation.to_rotation_matrix().matrix() * axes;
         let mut champion: Option<Minimum> = None;
@@ -329,9 +325,9 @@ impl<'a> Explorer<'a> {
         }
     }
 
-    /// Quick runs from `from` turned half a turn about each of the model's principal axes
-    /// through its centroid (as the bone's own near-symmetry would turn it); returns the
-    /// best-scoring one below `bar`.
+    /// Quick runs from `home` (the best so far) turned half a turn about each of the model's
+    /// principal axes through its centroid (as the bone's own near-symmetry would turn it), those
+    /// that land near a fit; returns the best-scoring one below `bar`.
     fn half_turns(&mut self, home: &Minimum, bar: f64) -> Option<Minimum> {
         let from = &home.model_from_data;
         let points = self.surface.points();
