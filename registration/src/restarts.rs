@@ -180,7 +180,7 @@ pub fn explore(
     x.minima.push(minimum(&best));
     let (_, axes) = principal_spreads(data);
     for _round in 0..=s.max_rounds {
-        let best_sub = x.subset_score(&best);
+        let best_sub = x.subset_score(&best.model_from_data);
         let centre = best.model_from_data * x.data_centroid;
         // The data's principal axes, in the model frame.
         let frame = best.model_from_data.rotation.to_rotation_matrix().matrix() * axes;
@@ -333,14 +333,7 @@ impl<'a> Explorer<'a> {
         let points = self.surface.points();
         let (_, model_axes) = principal_spreads(points);
         let model_centre = centroid(points);
-        let best_sub = trimmed_rms(
-            self.surface,
-            &self.sub,
-            from,
-            &self.search,
-            self.keep,
-            &mut self.scratch,
-        );
+        let best_sub = self.subset_score(from);
         let mut champion = None;
         for k in 0..3 {
             let axis = model_axes.column(k).normalize();
@@ -348,14 +341,7 @@ impl<'a> Explorer<'a> {
             let start = rotation_about(&model_centre, &turn) * from;
             // A near-symmetry fits nearly as well where the turn lands; a flip does not, and
             // its quick run (matching points far from the surface) is the costly kind.
-            let at_start = trimmed_rms(
-                self.surface,
-                &self.sub,
-                &start,
-                &self.search,
-                self.keep,
-                &mut self.scratch,
-            );
+            let at_start = self.subset_score(&start);
             if at_start > (HALF_TURN_SCREEN_FACTOR * best_sub).max(HALF_TURN_SCREEN_FLOOR) {
                 continue;
             }
@@ -365,23 +351,22 @@ impl<'a> Explorer<'a> {
         champion
     }
 
-    /// `best`'s trimmed score on the subset: a cheap first look at each candidate.
-    fn subset_score(&mut self, best: &IcpOutcome) -> f64 {
+    /// The trimmed score at `pose` on the subset: a cheap first look at a pose.
+    fn subset_score(&mut self, pose: &Isometry3<f64>) -> f64 {
         trimmed_rms(
             self.surface,
             &self.sub,
-            &best.model_from_data,
+            pose,
             &self.search,
             self.keep,
             &mut self.scratch,
         )
     }
 
-    /// A quick run from `from`, scored by the trimmed RMS over all the data and kept.
-    /// A quick run from `from` that ends within the verdict's rival radius of `home` (the best
-    /// so far) has found `home`'s own minimum again: it takes `home`'s score without the
-    /// scoring pass (nothing that close is a rival, and it cannot beat a converged best by the
-    /// schedule's margin).
+    /// A quick run from `from`, scored by the trimmed RMS over all the data and kept. One that
+    /// ends within the verdict's rival radius of `home` (the best so far) has found `home`'s
+    /// own minimum again: it takes `home`'s score without the scoring pass (nothing that close
+    /// is a rival, and it cannot beat a converged best by the schedule's margin).
     fn candidate(&mut self, from: &Isometry3<f64>, home: &Minimum, best_sub: f64) -> Minimum {
         let out = icp_trimmed(
             self.surface,
