@@ -71,6 +71,7 @@ fn tibia_surgery(out: std::path::PathBuf) -> SurgeryOptions {
         progress: false,
         log_every: 0,
         world: sim::realism::WorldErrors::exact(),
+        pattern: sim::digitizer::Pattern::Accessible,
     }
 }
 

@@ -89,6 +89,7 @@ struct Digitizer {
     outlier_fraction: f64,
     outlier_offset_mm: [f64; 2],
     landmark_error_mm: f64,
+    pattern: super::Pattern,
     #[serde(skip_serializing_if = "Option::is_none")]
     cartilage_fraction: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -187,6 +188,7 @@ pub fn write_case(
                 config.outlier_offset_m.1 * MM,
             ],
             landmark_error_mm: config.landmark_error_m * MM,
+            pattern: config.pattern,
             cartilage_fraction: config
                 .cartilage
                 .is_on()

@@ -26,7 +26,7 @@ use rand_distr::StandardNormal;
 use tka_lab::digitizer::{DigitizerOptions, Regions, Touchable, gaussian};
 
 use crate::bone::mesh::{TriMesh, bone_surface};
-use crate::bone::{Bone, BoneError, BoneShape};
+use crate::bone::{Bone, BoneError, BoneShape, region};
 
 /// √(χ²₃ at 95%) = 2.795 483 482 915 108: "0.3 mm at 95%" means σ = 0.3 / 2.7955 = 0.1073 mm
 /// per axis. The one definition is the laboratory's digitizer's.
@@ -52,8 +52,25 @@ pub struct DigitizerConfig {
     pub cartilage: Cartilage,
     /// The realistic cartilage layer (`None`: off; see [`cartilage::CartilageLayer`]).
     pub cartilage_layer: Option<cartilage::CartilageLayer>,
+    /// Where on the regions the points are taken.
+    pub pattern: Pattern,
     /// Seed of the random stream.
     pub seed: u64,
+}
+
+/// Where on the sampled regions the digitizing protocol asks for points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pattern {
+    /// Uniformly by area over the regions (the articular surfaces included).
+    #[default]
+    Accessible,
+    /// The same, but off the articular surfaces ([`cartilage::is_articular`]): no point is
+    /// taken where cartilage can lift it off the bone. Every TKA knee has its cartilage when it
+    /// is digitized; where the layer cannot be told from the model's own error, the points on
+    /// it bias the fit by an amount nothing in the data shows (docs/accuracy.md, "The
+    /// digitizing pattern"). What `tka-sim surgery`, `campaign` and `budget` use by default.
+    OffCartilage,
 }
 
 impl Default for DigitizerConfig {
@@ -69,6 +86,7 @@ impl Default for DigitizerConfig {
             landmark_error_m: 2e-3,
             cartilage: Cartilage::default(),
             cartilage_layer: None,
+            pattern: Pattern::Accessible,
             seed: 1,
         }
     }
@@ -198,6 +216,8 @@ pub struct Digitizer<B: BoneShape> {
     bone: B,
     mesh: TriMesh,
     triangle_regions: Vec<u8>,
+    /// The same, with the articular triangles' region 0 (nowhere): [`Pattern::OffCartilage`].
+    off_cartilage_regions: Vec<u8>,
 }
 
 /// Resolution of the sampling mesh; samples are then moved onto the exact surface.
@@ -207,15 +227,29 @@ impl<B: BoneShape> Digitizer<B> {
     /// Prepares to digitize `bone` (meshes its surface once, about 0.1 s).
     pub fn new(bone: B) -> Self {
         let mesh = bone_surface(&bone, SAMPLING_MESH_M);
-        let triangle_regions = mesh
+        let triangle_regions: Vec<u8> = mesh
             .triangles
             .iter()
             .map(|t| bone.region(&mesh.centroid(t)))
+            .collect();
+        let kind = bone.kind();
+        let off_cartilage_regions = mesh
+            .triangles
+            .iter()
+            .zip(&triangle_regions)
+            .map(|(t, &r)| {
+                if cartilage::is_articular(kind, &mesh.centroid(t), r) {
+                    region::NONE
+                } else {
+                    r
+                }
+            })
             .collect();
         Self {
             bone,
             mesh,
             triangle_regions,
+            off_cartilage_regions,
         }
     }
 
@@ -249,7 +283,14 @@ impl<B: BoneShape> Digitizer<B> {
             outlier_fraction: config.outlier_fraction,
             outlier_offset: config.outlier_offset_m,
         };
-        let drawn = tka_lab::digitizer::digitize(self, robot_from_ct, &options, &mut rng)
+        let view = PatternView {
+            digitizer: self,
+            triangle_regions: match config.pattern {
+                Pattern::Accessible => &self.triangle_regions,
+                Pattern::OffCartilage => &self.off_cartilage_regions,
+            },
+        };
+        let drawn = tka_lab::digitizer::digitize(&view, robot_from_ct, &options, &mut rng)
             .map_err(|_| BoneError::EmptyRegions { bone: kind.name() })?;
         let outliers = drawn.outlier_indices();
         let is_outlier = drawn.outlier;
@@ -420,28 +461,35 @@ impl<B: BoneShape> Digitizer<B> {
     }
 }
 
-/// The simulator's bone as the laboratory's digitizer touches it: samples drawn on the 1 mm
-/// sampling mesh are projected onto the exact surface, and the region and normal are the bone's.
-impl<B: BoneShape> Touchable for Digitizer<B> {
+/// The simulator's bone as the laboratory's digitizer touches it under a [`Pattern`]: samples
+/// drawn on the pattern's triangles of the 1 mm sampling mesh are projected onto the exact
+/// surface, and the region and normal are the bone's.
+struct PatternView<'a, B: BoneShape> {
+    digitizer: &'a Digitizer<B>,
+    triangle_regions: &'a [u8],
+}
+
+impl<B: BoneShape> Touchable for PatternView<'_, B> {
     fn vertices(&self) -> &[Point3<f64>] {
-        &self.mesh.vertices
+        &self.digitizer.mesh.vertices
     }
     fn triangles(&self) -> &[[u32; 3]] {
-        &self.mesh.triangles
+        &self.digitizer.mesh.triangles
     }
     fn triangle_regions(&self) -> &[u8] {
-        &self.triangle_regions
+        self.triangle_regions
     }
     fn onto_surface(&self, p: &Point3<f64>, _t: usize) -> (Point3<f64>, u8) {
-        let q = self.bone.project_to_surface(p);
-        let r = self.bone.region(&q);
+        let q = self.digitizer.bone.project_to_surface(p);
+        let r = self.digitizer.bone.region(&q);
         (q, r)
     }
     fn normal(&self, s: &Point3<f64>, _t: usize) -> Vector3<f64> {
-        self.bone.normal(s)
+        self.digitizer.bone.normal(s)
     }
     fn triangle_area(&self, t: usize) -> f64 {
-        self.mesh.triangle_area(&self.mesh.triangles[t])
+        let mesh = &self.digitizer.mesh;
+        mesh.triangle_area(&mesh.triangles[t])
     }
 }
 

@@ -97,6 +97,8 @@ pub struct SurgeryOptions {
     pub log_every: u32,
     /// The error sources of the operating room (docs/sim.md; [`WorldErrors::exact`]: none).
     pub world: WorldErrors,
+    /// Where the digitizing protocol asks for points (every digitization of the run).
+    pub pattern: crate::digitizer::Pattern,
 }
 
 /// One bone's registration, scored in the paper's terms.
@@ -161,6 +163,8 @@ pub struct SurgeryReport {
     pub removed_outside_mm3: Vec<(String, f64)>,
     /// The error sources that were on (docs/sim.md).
     pub world_sources: Vec<String>,
+    /// Where the points were digitized (`accessible`, `off-cartilage`).
+    pub digitizing_pattern: crate::digitizer::Pattern,
     /// The CT model error per bone, when it was on.
     pub ct_model_error: Vec<(String, crate::realism::ct::ModelErrorStats)>,
     /// With a bone-motion script (`tka-sim surgery --bone-motion`): each stop for bone motion
@@ -652,6 +656,7 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
             .into_iter()
             .map(String::from)
             .collect(),
+        digitizing_pattern: opts.pattern,
         ct_model_error,
     })
 }
@@ -667,6 +672,7 @@ fn digitizer(opts: &SurgeryOptions, seed: u64) -> DigitizerConfig {
             .cartilage
             .enabled
             .then_some(opts.world.cartilage.layer),
+        pattern: opts.pattern,
         ..DigitizerConfig::default()
     }
 }

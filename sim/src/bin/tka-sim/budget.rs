@@ -36,6 +36,8 @@ pub struct Args {
     /// `--only` and `--exact` do not apply.
     #[arg(long, default_value = sim::realism::REALISTIC_WORLD)]
     world: PathBuf,
+    #[command(flatten)]
+    pattern: crate::world::PatternArgs,
 }
 
 fn s3(x: &sim::run::budget::Spread) -> String {
@@ -118,6 +120,11 @@ pub fn run(a: &Args) -> Result<(), sim::Error> {
         progress: false,
         log_every: 0,
         world,
+        // One protocol for every row, so that the rows differ by the world alone.
+        pattern: a
+            .pattern
+            .pattern
+            .unwrap_or(sim::digitizer::Pattern::OffCartilage),
     };
     let go = || run_budget(&base, &world, a.runs, a.first_seed, &a.out, true);
     let rows = match a.jobs {

@@ -41,6 +41,8 @@ pub struct Args {
     /// The error sources.
     #[command(flatten)]
     world: crate::world::WorldArgs,
+    #[command(flatten)]
+    pattern: crate::world::PatternArgs,
 }
 
 pub fn run(a: &Args) -> Result<(), sim::Error> {
@@ -63,6 +65,7 @@ pub fn run(a: &Args) -> Result<(), sim::Error> {
         progress: false,
         log_every: 0,
         world,
+        pattern: a.pattern.for_world(&world),
     };
     let r = run_campaign(&base, a.runs, a.first_seed, &a.out, true)?;
     let path = a.out.join("campaign.json");

@@ -61,6 +61,10 @@ pub struct Args {
     /// Largest cartilage offset, mm.
     #[arg(long, default_value_t = 1.0)]
     cartilage_max_mm: f64,
+    /// `accessible`: uniformly over the regions; `off-cartilage`: the same, off the articular
+    /// surfaces (the femur's condyles and trochlea, the tibial plateau).
+    #[arg(long, value_enum, default_value = "accessible")]
+    pattern: sim::digitizer::Pattern,
     /// Seed of the random stream: the same seed gives the same files.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -91,6 +95,7 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             offset_m: (args.cartilage_min_mm * 1e-3, args.cartilage_max_mm * 1e-3),
         },
         cartilage_layer: None,
+        pattern: args.pattern,
         seed: args.seed,
     };
     config.validate(args.bone)?;

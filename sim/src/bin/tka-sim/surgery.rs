@@ -64,6 +64,8 @@ pub struct Args {
     /// The error sources.
     #[command(flatten)]
     world: crate::world::WorldArgs,
+    #[command(flatten)]
+    pattern: crate::world::PatternArgs,
     /// A bone-motion script (docs/bone-motion.md, e.g. data/bone-motion/slips.toml): the
     /// bones slip and creep as it says, a bone-motion monitor watches them, and each stop is
     /// recovered from (re-digitizing, `tka-register reregister`, accept, resume).
@@ -153,6 +155,7 @@ pub fn run(a: &Args) -> Result<(), sim::Error> {
         progress: !a.quiet,
         log_every: a.log_every,
         world,
+        pattern: a.pattern.for_world(&world),
     };
     if !a.quiet {
         let on = opts.world.on_names();

@@ -23,6 +23,29 @@ pub struct WorldArgs {
     pub exact: bool,
 }
 
+/// Where the digitizing protocol asks for points (`surgery`, `campaign`, `budget`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct PatternArgs {
+    /// `off-cartilage`: uniformly over the accessible regions, off the articular surfaces;
+    /// `accessible`: the articular surfaces too [default: off-cartilage when the world has its
+    /// cartilage, as every knee has when it is digitized, else accessible (the exact world's
+    /// figures); `budget`: off-cartilage for every row] (docs/accuracy.md, "The digitizing
+    /// pattern").
+    #[arg(long, value_enum)]
+    pub pattern: Option<sim::digitizer::Pattern>,
+}
+
+impl PatternArgs {
+    /// The pattern for a run in `world`.
+    pub fn for_world(&self, world: &WorldErrors) -> sim::digitizer::Pattern {
+        self.pattern.unwrap_or(if world.cartilage.enabled {
+            sim::digitizer::Pattern::OffCartilage
+        } else {
+            sim::digitizer::Pattern::Accessible
+        })
+    }
+}
+
 fn parse_source(s: &str) -> Result<Source, String> {
     Source::parse(s).ok_or_else(|| {
         let names: Vec<&str> = Source::ALL.iter().map(|s| s.name()).collect();
