@@ -8,9 +8,9 @@
 use controller::kinematics::Puma560;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use sim::arm::{deflect, take_up_backlash};
-use sim::bone::{Bone, BoneShape, Femur};
+use sim::bone::{Bone, BoneRegions, BoneShape, Femur};
 use sim::digitizer::cartilage::{CartilageLayer, is_articular};
-use sim::digitizer::{Digitizer, DigitizerConfig};
+use sim::digitizer::{Digitizer, DigitizerConfig, Pattern};
 use sim::realism::WorldErrors;
 use sim::realism::arm::{residual_rms_m, true_arm};
 
@@ -19,6 +19,53 @@ fn pose() -> Isometry3<f64> {
         Translation3::new(0.5, -0.1, 0.2),
         UnitQuaternion::from_euler_angles(0.3, -0.5, 1.2),
     )
+}
+
+#[test]
+fn the_off_cartilage_pattern_takes_no_point_where_the_layer_can_lift_it() {
+    for bone in [Bone::Femur, Bone::Tibia] {
+        let shape = sim::bone::Anatomy::adult(bone);
+        let d = Digitizer::new(&shape);
+        let wet = DigitizerConfig {
+            points: 400,
+            seed: 7,
+            cartilage_layer: Some(CartilageLayer::default()),
+            ..DigitizerConfig::default()
+        };
+        let on_articular = |c: &sim::digitizer::DigitizedCase| {
+            (0..c.points_robot_m.len())
+                .filter(|&i| is_articular(bone, &c.surface_ct_m[i], c.point_regions[i]))
+                .count()
+        };
+        let everywhere = d.digitize(&pose(), &wet).unwrap();
+        // The default pattern: a good share of the points on the articular surfaces, most of
+        // them lifted.
+        assert!(
+            on_articular(&everywhere) > 80,
+            "{bone}: {}",
+            on_articular(&everywhere)
+        );
+        assert!(everywhere.cartilage.len() > 50, "{bone}");
+        let off = d
+            .digitize(
+                &pose(),
+                &DigitizerConfig {
+                    pattern: Pattern::OffCartilage,
+                    ..wet.clone()
+                },
+            )
+            .unwrap();
+        assert_eq!(off.points_robot_m.len(), 400);
+        // Sampled on the triangles off the layer, projected onto the exact surface: a point
+        // or two can land across the layer's edge, none lifted by more than the edge allows.
+        assert!(on_articular(&off) <= 4, "{bone}: {}", on_articular(&off));
+        assert!(off.cartilage.len() <= 4, "{bone}: {:?}", off.cartilage);
+        // Still spread over every accessible region.
+        for r in bone.accessible_regions() {
+            let n = off.point_regions.iter().filter(|&&p| p == *r).count();
+            assert!(n > 10, "{bone}: region {r} has {n} points");
+        }
+    }
 }
 
 #[test]
@@ -138,4 +185,100 @@ fn compliance_gives_way_along_the_cutting_force_by_j_c_jt_f() {
     assert!((1e-6..100e-6).contains(&dx.norm()), "{}", dx.norm());
     assert_eq!(deflect(&arm, &q, &Vector3::zeros(), &c), q);
     assert_eq!(deflect(&arm, &q, &f, &[0.0; 6]), q);
+}
+
+/// The paper's Table 2 (femur, 144 points, 3 perturbations of 10°/10 mm here) under `options`:
+/// the mean orientation error after outlier elimination, degrees, from the markdown.
+fn table2_deg(
+    spec: &tka_lab::experiment::Specimen,
+    options: &registration::Options,
+    seed: u64,
+    reference: bool,
+) -> f64 {
+    use tka_lab::experiment::{Reference, Settings, table2};
+    let sigma = tka_lab::digitizer::sigma_from_95(0.3e-3);
+    let settings = Settings {
+        options: options.clone(),
+        noise_sigma: sigma,
+        outlier_fraction: 0.05,
+        outlier_offset: (2e-3, 6e-3),
+        trials: 3,
+        seed,
+        reference: reference.then_some(Reference {
+            ct_sigma: 0.08e-3,
+            digitizer_sigma: sigma,
+        }),
+    };
+    let md = table2(spec, &settings).unwrap();
+    let row = md
+        .lines()
+        .find(|l| l.starts_with("| 10°/10 mm | orientation"))
+        .unwrap();
+    let after = row.split('|').nth(4).unwrap().trim();
+    let (d, m) = after.split_once('°').unwrap();
+    let m = m.split('\'').next().unwrap();
+    d.parse::<f64>().unwrap() + m.parse::<f64>().unwrap() / 60.0
+}
+
+#[test]
+fn the_papers_trials_on_the_ct_model_err_as_the_papers_did() {
+    use registration::icp::{IcpOptions, Metric};
+    use tka_lab::experiment::Specimen;
+    let dir = std::env::temp_dir().join(format!("tka-ct-model-{}", std::process::id()));
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let shape = sim::bone::Anatomy::with_size(Bone::Femur, 75e-3, 80e-3, sim::bone::Side::Right);
+    let world = WorldErrors::load(&root.join(sim::realism::REALISTIC_WORLD)).unwrap();
+    // The paper's algorithm: point-to-point on the model's points, its 0.5° restarts.
+    let paper_algorithm = registration::Options {
+        icp: IcpOptions {
+            metric: Metric::PointToPoint,
+            matching: registration::surface::Matching::Vertices,
+            ..IcpOptions::default()
+        },
+        ..registration::Options::paper()
+    };
+    let ours = registration::Options::default();
+    let draws = 3;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (mut ours_bone, mut ours_ct, mut paper_ct, mut paper_ct_reference) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for seed in 1..=draws {
+        let (bone_ply, ct_ply, stats) = sim::realism::ct::write_experiment_models(
+            &root.join("data/bones/femur.stl"),
+            &shape,
+            &world.ct_model,
+            seed,
+            &dir,
+        )
+        .unwrap();
+        assert!((stats.rms_mm - 0.42).abs() < 0.05, "{stats:?}");
+        let truth = registration::read_model(&bone_ply).unwrap();
+        let ct = registration::read_model(&ct_ply).unwrap();
+        // Both labelled, the same mesh, the CT model's vertices moved.
+        assert_eq!(truth.triangles, ct.triangles);
+        assert_eq!(truth.regions, ct.regions);
+        assert_ne!(truth.points, ct.points);
+        let spec = |model, triangles| {
+            Specimen::from_model(Bone::Femur, model, "model", triangles)
+                .unwrap()
+                .with_truth_surface(truth.clone(), "bone")
+                .unwrap()
+        };
+        ours_bone.push(table2_deg(&spec(truth.clone(), true), &ours, seed, false));
+        ours_ct.push(table2_deg(&spec(ct.clone(), true), &ours, seed, false));
+        let lattice = spec(ct, false);
+        paper_ct.push(table2_deg(&lattice, &paper_algorithm, seed, false));
+        paper_ct_reference.push(table2_deg(&lattice, &paper_algorithm, seed, true));
+    }
+    let (ours_bone, ours_ct) = (mean(&ours_bone), mean(&ours_ct));
+    let (paper_ct, paper_ct_reference) = (mean(&paper_ct), mean(&paper_ct_reference));
+    // Ours on the exact bone: a few arc minutes; on its CT model the error grows several-fold.
+    assert!(ours_bone < 0.25, "{ours_bone}");
+    assert!(ours_ct > 3.0 * ours_bone, "{ours_ct} vs {ours_bone}");
+    // The paper's algorithm on the CT model: within a factor 2 of the paper's Table 2 (1°13').
+    let paper = 1.0 + 13.0 / 60.0;
+    assert!((0.5 * paper..2.0 * paper).contains(&paper_ct), "{paper_ct}");
+    // The fiducial reference moves the scored error (by its own few tenths of a degree).
+    assert!(paper_ct_reference != paper_ct, "{paper_ct_reference}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -175,6 +175,12 @@ pub struct RegisterArgs {
     /// The digitized points: CSV or XYZ, millimetres.
     #[arg(long)]
     pub data: PathBuf,
+    /// Register to the **reduced model**: only the model's points (and triangles) of these
+    /// regions (comma-separated codes of the PLY vertex property `region`; the surgically
+    /// accessible ones: femur 1,2, tibia 1,2,3). The paper's fix for a model that covers what
+    /// no surgeon can digitize (docs/registration.md, Table 5).
+    #[arg(long, value_delimiter = ',')]
+    pub model_regions: Vec<u8>,
     /// Landmarks picked on the model (CSV/XYZ, mm), paired in order with --data-landmarks.
     #[arg(long, requires = "data_landmarks", conflicts_with = "init")]
     pub model_landmarks: Option<PathBuf>,
@@ -342,6 +348,9 @@ pub enum TableArg {
     /// Table 4, tibia test 2.
     #[value(name = "4")]
     T4,
+    /// Table 5, the porcine experiment: full model vs reduced model (needs --model).
+    #[value(name = "5")]
+    T5,
     /// Plain ICP vs the full protocol from 15°/15 mm.
     Success,
     /// Vertex-matching bias vs triangle matching (needs a mesh).
@@ -363,6 +372,16 @@ pub struct ExperimentArgs {
     /// The bone of --model (default: from its file name).
     #[arg(long, value_enum)]
     pub bone: Option<Bone>,
+    /// Digitize the data on this surface instead of on --model: the true bone, of which
+    /// --model is the CT-derived model with its error (a mesh with vertex property `region`
+    /// in the model's frame; `tka-sim ct-model` writes the pair).
+    #[arg(long, requires = "model")]
+    pub truth_surface: Option<PathBuf>,
+    /// Score against the paper's reference instead of the truth: the specimen's five
+    /// fiducials located in the CT with this σ per axis, mm, touched with the digitizer (its
+    /// noise) and fitted (the paper: "within 0.5° and 0.25 mm"); 0: the truth.
+    #[arg(long, default_value_t = 0.0)]
+    pub reference_ct_mm: f64,
     /// Trials per cell (0: the paper's 20 for Table 2, 10 for Tables 3–4, 40 for success).
     #[arg(long, default_value_t = 0)]
     pub trials: usize,

@@ -1,4 +1,4 @@
-//! `tka-register experiment`: Tables 2–4 of the paper and the success rates.
+//! `tka-register experiment`: Tables 2–5 of the paper and the success rates.
 
 use crate::args::{ExperimentArgs, MatchingArg, TableArg, bone_of};
 use registration::Error;
@@ -20,12 +20,11 @@ pub fn run(a: &ExperimentArgs) -> Result<(), Error> {
                     path.display()
                 )));
             }
-            vec![Specimen::from_model(
-                bone,
-                model,
-                &path.display().to_string(),
-                triangles,
-            )?]
+            let spec = Specimen::from_model(bone, model, &path.display().to_string(), triangles)?;
+            match &a.truth_surface {
+                Some(t) => vec![spec.with_truth_surface(read_model(t)?, &t.display().to_string())?],
+                None => vec![spec],
+            }
         }
         None => vec![
             Specimen::synthetic(Bone::Femur, triangles),
@@ -41,6 +40,10 @@ pub fn run(a: &ExperimentArgs) -> Result<(), Error> {
             outlier_offset: (a.outlier_min_mm / 1000.0, a.outlier_max_mm / 1000.0),
             trials: a.trials,
             seed: a.seed,
+            reference: (a.reference_ct_mm > 0.0).then(|| experiment::Reference {
+                ct_sigma: a.reference_ct_mm / 1000.0,
+                digitizer_sigma: sigma_from_95(a.noise_mm / 1000.0),
+            }),
         };
         let want = |t: TableArg| a.table == t || a.table == TableArg::All;
         let mut tables = Vec::new();
@@ -58,6 +61,11 @@ pub fn run(a: &ExperimentArgs) -> Result<(), Error> {
                     tables.push(experiment::table4(spec, &settings)?);
                 }
             }
+        }
+        // Table 5 needs the region labels of a model file (the generated bones' lattice has
+        // them too, but the paper ran it on its porcine CT model: --model).
+        if want(TableArg::T5) && a.model.is_some() {
+            tables.push(experiment::table5(spec, &settings)?);
         }
         if want(TableArg::Success) {
             let s = Settings {

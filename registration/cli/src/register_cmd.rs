@@ -41,6 +41,43 @@ impl ModelInput {
     }
 }
 
+/// The model cut down to `regions` ([`registration::io::Model::restricted_to`]; none: as
+/// read), and the line the result's warnings carry about it.
+fn reduce(
+    model: ModelInput,
+    path: &Path,
+    regions: &[u8],
+) -> Result<(ModelInput, Option<String>), Error> {
+    if regions.is_empty() {
+        return Ok((model, None));
+    }
+    let ModelInput::File(m) = model else {
+        return Err(Error::Usage(format!(
+            "{}: --model-regions needs the model file with its region labels, not a prepared model",
+            path.display()
+        )));
+    };
+    let reduced = m.restricted_to(regions).ok_or_else(|| {
+        Error::Usage(format!(
+            "{}: --model-regions {:?}: {}",
+            path.display(),
+            regions,
+            if m.regions.is_none() {
+                "the model has no vertex property 'region' (a PLY from tka-sim bone or ct-model has)"
+            } else {
+                "no model point has one of these regions"
+            }
+        ))
+    })?;
+    let line = format!(
+        "model: reduced to regions {:?} ({} of {} points)",
+        regions,
+        reduced.points.len(),
+        m.points.len()
+    );
+    Ok((ModelInput::File(reduced), Some(line)))
+}
+
 /// The files of [`JudgeArgs`], read (metres).
 pub(crate) struct JudgeInputs {
     pub check_points: Option<Vec<Point3<f64>>>,
@@ -93,6 +130,7 @@ pub fn run(a: &RegisterArgs) -> Result<(), Error> {
     // A prepared model is read with its surface (and names its source); a model file's
     // surface is built below.
     let model = ModelInput::read(&a.model)?;
+    let (model, reduced) = reduce(model, &a.model, &a.model_regions)?;
     let data = read_points(&a.data)?;
     let init = match (&a.model_landmarks, &a.data_landmarks, &a.init) {
         (Some(lm), Some(ld), _) => Init::Landmarks {
@@ -122,6 +160,7 @@ pub fn run(a: &RegisterArgs) -> Result<(), Error> {
         .map(|c| check_point_distances(&surface, c, &reg.model_from_data));
     let (target_points, targets_label) = inputs.targets(&a.judge, &surface);
     let verdict = registration::verdict::judge(&reg, checks.as_deref(), &criteria);
+    reg.warnings.extend(reduced);
     reg.warnings.extend(verdict.reasons.iter().cloned());
     let valid = verdict.valid;
     let report = ResultReport::new(

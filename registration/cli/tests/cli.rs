@@ -565,3 +565,74 @@ fn reregister_writes_the_result_with_the_move_and_refuses_what_it_cannot_follow(
     assert!(stderr.contains("9 data points"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_reduced_model_keeps_only_the_named_regions_and_table_5_compares_it() {
+    let dir = scratch("reduced");
+    synthetic(&dir, "femur");
+    let out_json = dir.join("reduced.json");
+    let mut args = landmarks(&dir);
+    args.extend([
+        "--model-regions".into(),
+        "1,2".into(),
+        "--out".into(),
+        out_json.display().to_string(),
+    ]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = register(&dir, &args);
+    assert!(out.status.success(), "{}", text(&out).1);
+    let r = json(&out_json);
+    let full = registration::read_model(&dir.join("femur.ply")).unwrap();
+    let kept = full
+        .regions
+        .as_ref()
+        .unwrap()
+        .iter()
+        .filter(|&&g| g == 1 || g == 2)
+        .count();
+    // The posterior compartment (region 4) is gone, and the result says so.
+    assert_eq!(r["model_points"].as_u64().unwrap() as usize, kept);
+    assert!(kept < full.points.len());
+    let warnings = r["warnings"].as_array().unwrap();
+    assert!(
+        warnings.iter().any(|w| w
+            .as_str()
+            .unwrap()
+            .starts_with("model: reduced to regions [1, 2]")),
+        "{warnings:?}"
+    );
+    // A region no point has, and a model without regions, are refused, naming the flag.
+    let mut none = landmarks(&dir);
+    none.extend(["--model-regions".into(), "9".into()]);
+    let none: Vec<&str> = none.iter().map(String::as_str).collect();
+    let out = register(&dir, &none);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out).1.contains("--model-regions"), "{}", text(&out).1);
+    let out = bin()
+        .args(["register", "--model"])
+        .arg(dir.join("femur-data.csv"))
+        .arg("--data")
+        .arg(dir.join("femur-data.csv"))
+        .args(landmarks(&dir))
+        .args(["--model-regions", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out).1.contains("no vertex property 'region'"),
+        "{}",
+        text(&out).1
+    );
+    // Table 5: the full and the reduced model side by side.
+    let out = bin()
+        .args(["experiment", "--table", "5", "--trials", "2", "--model"])
+        .arg(dir.join("femur.ply"))
+        .output()
+        .unwrap();
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stdout.contains("Table 5") && stdout.contains("| full |") && stdout.contains("| reduced |"),
+        "{stdout}"
+    );
+}

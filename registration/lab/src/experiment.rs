@@ -14,6 +14,8 @@
 //!   10 data sets each, perturbed by 10°/10 mm.
 //! - Table 4, tibia test 2: 200 points over A, A+B, A+B+C, 10 perturbations each of 5°/5 mm,
 //!   10°/10 mm, 15°/15 mm.
+//! - Table 5, the porcine experiment: the full model against the reduced one (the accessible
+//!   regions only), femur 223 points from 15°/4 mm, tibia 111 from 10°/4 mm.
 //! - Success: plain ICP (no restarts, no outlier pass) vs the full protocol, share of starts
 //!   within 1° and 1 mm.
 
@@ -43,6 +45,9 @@ pub struct Specimen {
     pub mesh: Option<(Model, Vec<u8>)>,
     /// Reference point of the position error (model frame).
     pub reference: Point3<f64>,
+    /// The fiducials (model frame): what the paper's reference transform is fitted to
+    /// ([`Settings::reference`]).
+    pub fiducials: Vec<Point3<f64>>,
     /// Where the specimen came from.
     pub label: String,
 }
@@ -67,6 +72,7 @@ impl Specimen {
             model: lattice,
             mesh: Some((model, triangle_regions)),
             reference: centroid(&fiducials),
+            fiducials: fiducials.to_vec(),
             label: format!("synthetic {} (generated)", bone.name()),
         }
     }
@@ -97,20 +103,10 @@ impl Specimen {
                 "{label}: no vertex has region 1, 2 or 3"
             )));
         }
-        let mesh = model.triangles.as_ref().map(|tris| {
-            let tri_regions = tris
-                .iter()
-                .map(|t| {
-                    let r = t.map(|i| regions[i as usize]);
-                    if r[0] == r[1] || r[0] == r[2] {
-                        r[0]
-                    } else {
-                        r[1]
-                    }
-                })
-                .collect();
-            (model.clone(), tri_regions)
-        });
+        let mesh = model
+            .triangles
+            .as_ref()
+            .map(|tris| (model.clone(), triangle_regions(tris, &regions)));
         let mut lattice = model.clone();
         if !with_triangles {
             lattice.triangles = None;
@@ -120,9 +116,78 @@ impl Specimen {
             model: lattice,
             mesh,
             reference: centroid(&accessible),
+            fiducials: spread_points(&accessible, FIDUCIALS),
             label: label.to_string(),
         })
     }
+
+    /// The same specimen, its data digitized on `truth` instead of on the model: the true
+    /// bone, of which the model is the CT-derived image (with its error). `truth` is a mesh with
+    /// a `region` per vertex, in the model's frame.
+    pub fn with_truth_surface(self, truth: Model, label: &str) -> Result<Specimen, Error> {
+        let (Some(tris), Some(regions)) = (&truth.triangles, &truth.regions) else {
+            return Err(Error::Usage(format!(
+                "{label}: the truth surface must be a mesh with a vertex property 'region'"
+            )));
+        };
+        let tri_regions = triangle_regions(tris, regions);
+        Ok(Specimen {
+            mesh: Some((truth, tri_regions)),
+            label: format!("{} (digitized on {label})", self.label),
+            ..self
+        })
+    }
+}
+
+/// Fiducials of a model file's specimen: the paper implanted four or five pins; here five
+/// points spread over the accessible surface.
+const FIDUCIALS: usize = 5;
+
+/// A triangle's region: the one most of its corners have.
+fn triangle_regions(tris: &[[u32; 3]], regions: &[u8]) -> Vec<u8> {
+    tris.iter()
+        .map(|t| {
+            let r = t.map(|i| regions.get(i as usize).copied().unwrap_or(0));
+            if r[0] == r[1] || r[0] == r[2] {
+                r[0]
+            } else {
+                r[1]
+            }
+        })
+        .collect()
+}
+
+/// `k` of `points` spread as far apart as they go (farthest-point sampling from the point
+/// farthest from their centroid): deterministic.
+fn spread_points(points: &[Point3<f64>], k: usize) -> Vec<Point3<f64>> {
+    let c = centroid(points);
+    let far = |from: &dyn Fn(&Point3<f64>) -> f64| {
+        points
+            .iter()
+            .copied()
+            .max_by(|a, b| from(a).total_cmp(&from(b)))
+    };
+    let mut chosen: Vec<Point3<f64>> = far(&|p| (p - c).norm()).into_iter().collect();
+    while chosen.len() < k.min(points.len()) {
+        let next = far(&|p| {
+            chosen
+                .iter()
+                .map(|q| (p - q).norm())
+                .fold(f64::INFINITY, f64::min)
+        });
+        chosen.extend(next);
+    }
+    chosen
+}
+
+/// The paper's reference transformation (section 5): the fiducials located in the CT with
+/// sub-pixel accuracy and touched with the digitizer, fitted — "within 0.5° and 0.25 mm".
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reference {
+    /// σ per axis of a fiducial's position in the CT, metres (the paper: 0.1–0.2 mm).
+    pub ct_sigma: f64,
+    /// σ per axis of the digitizer touching it, metres.
+    pub digitizer_sigma: f64,
 }
 
 /// Settings shared by the tables.
@@ -140,6 +205,8 @@ pub struct Settings {
     pub trials: usize,
     /// Seed of everything random.
     pub seed: u64,
+    /// Score against the paper's fiducial reference instead of the truth (`None`: the truth).
+    pub reference: Option<Reference>,
 }
 
 /// mean ± sd of the errors of one cell, before and after outlier elimination.
@@ -259,16 +326,28 @@ fn trial(
 ) -> Result<([f64; 4], f64), Error> {
     let truth = truth();
     let data: Vec<Point3<f64>> = data_model.iter().map(|p| truth * p).collect();
-    let model_from_data = truth.inverse();
     let pert = synthetic::perturbation(rng, &centroid(data_model), angle, dist);
+    let start = pert * truth.inverse();
+    // What the errors are measured against: the truth, or the fiducials' fit.
+    let model_from_data = match &s.reference {
+        None => truth.inverse(),
+        Some(r) => {
+            let ct: Vec<Point3<f64>> = spec
+                .fiducials
+                .iter()
+                .map(|f| f + gaussian(rng, r.ct_sigma))
+                .collect();
+            let touched: Vec<Point3<f64>> = spec
+                .fiducials
+                .iter()
+                .map(|f| truth * f + gaussian(rng, r.digitizer_sigma))
+                .collect();
+            registration::landmarks::preregister(&ct, &touched)?.model_from_data
+        }
+    };
     let mut opts = s.options.clone();
     opts.seed = rng.random();
-    let r: Registration = register(
-        surface,
-        &data,
-        &Init::Transform(pert * model_from_data),
-        &opts,
-    )?;
+    let r: Registration = register(surface, &data, &Init::Transform(start), &opts)?;
     let before = error_transform(
         &r.model_from_data_before_outliers,
         &model_from_data,
@@ -370,6 +449,75 @@ pub fn table2(spec: &Specimen, s: &Settings) -> Result<String, Error> {
             "| | position | {} | {} |",
             mm(c.position_before),
             mm(c.position_after)
+        );
+    }
+    Ok(out)
+}
+
+/// Table 5: the porcine experiment (section 4.3) — femur 223 points over its accessible
+/// regions from 15°/4 mm, tibia 111 points over A + B + C from 10°/4 mm — on the **full model**
+/// and on the **reduced model** (the model cut down to the accessible regions 1–3,
+/// [`Model::restricted_to`]). The paper: femur 2°51' / 1.43 mm on the full model, 0°23' /
+/// 0.64 mm on the reduced one; tibia 6°12' / 5.62 mm (a data set it judged inadequate). Returns
+/// markdown.
+pub fn table5(spec: &Specimen, s: &Settings) -> Result<String, Error> {
+    let (points, mix, mag_deg, paper_full, paper_reduced) = match spec.bone {
+        Bone::Femur => (
+            223,
+            femur_mix(),
+            15.0_f64,
+            "2°51' / 1.43 mm",
+            "0°23' / 0.64 mm",
+        ),
+        Bone::Tibia => (
+            111,
+            tibia_mixes()[2].1.clone(),
+            10.0,
+            "6°12' / 5.62 mm",
+            "—",
+        ),
+    };
+    let reduced = spec.model.restricted_to(&[1, 2, 3]).ok_or_else(|| {
+        Error::Usage(format!(
+            "{}: Table 5 needs a model with regions 1–3 (the accessible ones)",
+            spec.label
+        ))
+    })?;
+    let trials = if s.trials == 0 { 10 } else { s.trials };
+    let mut out = format!(
+        "Table 5 — porcine {} ({}, {points} points over the accessible regions, {mag_deg}°/4 mm starts, {trials} data sets; after the whole protocol)\n\n| model | points | paper | orientation | position | within 1°/1 mm |\n|---|---|---|---|---|---|\n",
+        spec.bone.name(),
+        spec.label,
+    );
+    for (name, model, paper) in [
+        ("full", &spec.model, paper_full),
+        ("reduced", &reduced, paper_reduced),
+    ] {
+        let surface = Surface::new(model)?;
+        // The same data sets and starts for both models.
+        let mut rng = ChaCha8Rng::seed_from_u64(s.seed ^ 0x7ab1e5);
+        let res = (0..trials)
+            .map(|_| {
+                let data = sample(spec, points, &mix, s, &mut rng)?;
+                trial(
+                    &surface,
+                    spec,
+                    &data,
+                    mag_deg.to_radians(),
+                    4e-3,
+                    s,
+                    &mut rng,
+                )
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let c = cell(&res);
+        let _ = writeln!(
+            out,
+            "| {name} | {} | {paper} | {} | {} | {:.0}% |",
+            model.points.len(),
+            ms(c.angle_after),
+            mm(c.position_after),
+            100.0 * c.success
         );
     }
     Ok(out)
@@ -683,6 +831,7 @@ mod tests {
             outlier_offset: (0.002, 0.006),
             trials: 1,
             seed: 3,
+            reference: None,
         };
         let t = table4(&spec, &settings).unwrap();
         assert_eq!(

@@ -43,6 +43,49 @@ pub struct Model {
     pub regions: Option<Vec<u8>>,
 }
 
+impl Model {
+    /// The model cut down to the points labelled with one of `regions` and the triangles all of
+    /// whose corners are kept, renumbered: the paper's **reduced model** (section 4.3: the
+    /// posterior compartment, which no surgeon can digitize, removed from the femur's model),
+    /// so that data near its edge are not pulled onto a surface they were never taken on.
+    /// `None` when the model has no region labels or none of its points is in `regions`.
+    pub fn restricted_to(&self, regions: &[u8]) -> Option<Model> {
+        let labels = self
+            .regions
+            .as_ref()
+            .filter(|l| l.len() == self.points.len())?;
+        let mut index = vec![u32::MAX; self.points.len()];
+        let mut kept = Vec::new();
+        for (i, r) in labels.iter().enumerate() {
+            if regions.contains(r) {
+                index[i] = kept.len() as u32;
+                kept.push(i);
+            }
+        }
+        if kept.is_empty() {
+            return None;
+        }
+        let triangles = self.triangles.as_ref().map(|tris| {
+            tris.iter()
+                .filter_map(|t| {
+                    let m = t.map(|v| index.get(v as usize).copied().unwrap_or(u32::MAX));
+                    (!m.contains(&u32::MAX)).then_some(m)
+                })
+                .collect()
+        });
+        Some(Model {
+            points: pick(&kept, &self.points),
+            normals: self.normals.as_deref().map(|n| pick(&kept, n)),
+            triangles,
+            regions: Some(pick(&kept, labels)),
+        })
+    }
+}
+
+fn pick<T: Copy>(kept: &[usize], v: &[T]) -> Vec<T> {
+    kept.iter().map(|&i| v[i]).collect()
+}
+
 /// Which reader a path goes to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Kind {

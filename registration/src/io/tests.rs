@@ -332,3 +332,33 @@ fn the_points_writer_writes_millimetres_with_the_decimals_asked_for() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_model_restricted_to_regions_keeps_their_points_and_whole_triangles() {
+    let model = Model {
+        points: (0..4)
+            .map(|i| Point3::new(f64::from(i), f64::from(i * i), 0.0))
+            .collect(),
+        normals: Some(vec![Vector3::z(); 4]),
+        triangles: Some(vec![[0, 1, 2], [1, 2, 3]]),
+        regions: Some(vec![1, 1, 1, 4]),
+    };
+    let r = model.restricted_to(&[1]).unwrap();
+    assert_eq!(r.points, model.points[..3]);
+    assert_eq!(r.triangles, Some(vec![[0, 1, 2]]));
+    assert_eq!(r.regions, Some(vec![1, 1, 1]));
+    assert_eq!(r.normals.unwrap().len(), 3);
+    // Renumbered: keeping region 4 alone keeps no triangle, its one point as index 0.
+    let only4 = model.restricted_to(&[4]).unwrap();
+    assert_eq!(only4.points, vec![model.points[3]]);
+    assert_eq!(only4.triangles, Some(vec![]));
+    assert!(model.restricted_to(&[7]).is_none());
+    assert!(
+        Model {
+            regions: None,
+            ..model.clone()
+        }
+        .restricted_to(&[1])
+        .is_none()
+    );
+}

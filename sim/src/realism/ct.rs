@@ -129,6 +129,56 @@ pub fn perturb_plan<B: BoneShape>(
     Ok((plan, stl, stats))
 }
 
+/// The registration's model of `mesh` (CT frame, metres): its vertices, triangles and each
+/// vertex's region on `bone` (what `tka-register experiment` samples and scores by).
+pub fn labelled_model<B: BoneShape>(mesh: &TriMesh, bone: &B) -> registration::Model {
+    registration::Model {
+        points: mesh.vertices.clone(),
+        normals: None,
+        triangles: Some(mesh.triangles.clone()),
+        regions: Some(mesh.vertices.iter().map(|v| bone.region(v)).collect()),
+    }
+}
+
+/// Writes `dir/BONE_bone.ply` (the surface model `surface_model` of the true bone, a region per
+/// vertex) and `dir/BONE_ct.ply` (the same mesh with the CT model error of `seed`, as the
+/// surgery's run of that seed draws it, the regions of the true vertices it came from): the
+/// pair `tka-register experiment --model BONE_ct.ply --truth-surface BONE_bone.ply` digitizes
+/// the bone and registers to its CT model with. Returns the two paths and the error's figures.
+pub fn write_experiment_models<B: BoneShape>(
+    surface_model: &Path,
+    bone: &B,
+    cfg: &CtModelError,
+    seed: u64,
+    dir: &Path,
+) -> Result<(PathBuf, PathBuf, ModelErrorStats), Error> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let mesh = read_stl_m(surface_model)?;
+    let truth = labelled_model(&mesh, bone);
+    let mut perturbed = mesh;
+    let stream = 0x0c7 + u64::from(bone.kind() == crate::bone::Bone::Tibia);
+    let stats = perturb_mesh(&mut perturbed, bone, cfg, seed, stream);
+    let ct = registration::Model {
+        points: perturbed.vertices,
+        ..truth.clone()
+    };
+    let name = bone.kind().name();
+    let paths = [
+        dir.join(format!("{name}_bone.ply")),
+        dir.join(format!("{name}_ct.ply")),
+    ];
+    for (path, model) in paths.iter().zip([&truth, &ct]) {
+        registration::io::write_ply(
+            path,
+            model,
+            registration::io::PlyEncoding::BinaryLittleEndian,
+        )
+        .map_err(|e| Error::Setup(e.to_string()))?;
+    }
+    let [bone_ply, ct_ply] = paths;
+    Ok((bone_ply, ct_ply, stats))
+}
+
 fn absolute(p: &Path) -> Result<PathBuf, Error> {
     std::path::absolute(p).map_err(|e| Error::io(p, e))
 }

@@ -10,6 +10,7 @@ mod basin;
 mod bone;
 mod budget;
 mod campaign;
+mod ct_model;
 mod cut;
 mod devices;
 mod digitize;
@@ -37,6 +38,9 @@ enum Command {
     Basin(basin::Args),
     /// Write a bone's CT-derived model: contour points on 1 mm slices (PLY) and its surface (STL).
     Bone(bone::Args),
+    /// The true bone's surface and its CT model (the world's model error), as labelled PLY
+    /// meshes for `tka-register experiment --model … --truth-surface …`.
+    CtModel(ct_model::Args),
     /// Digitize a bone placed at a true pose: points, landmarks, and the truth to score against.
     Digitize(digitize::Args),
     /// Cut the plan's planes with the exact registration and measure the machining error.
@@ -73,6 +77,7 @@ fn main() -> ExitCode {
         Command::Basin(args) => basin::run(&args),
         Command::Bone(args) => bone::run(&args),
         Command::Digitize(args) => digitize::run(&args),
+        Command::CtModel(args) => ct_model::run(&args),
         Command::Cut(args) => cut::run(&args).map_err(Into::into),
         Command::Surgery(args) => surgery::run(&args).map_err(Into::into),
         Command::Campaign(args) => campaign::run(&args).map_err(Into::into),
