@@ -108,8 +108,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 bone.name()
             )))?;
             if ct.enabled {
-                let stream = 0x0c7 + u64::from(bone == Bone::Tibia);
-                sim::realism::ct::perturb_mesh(&mut mesh, &shape, &ct, seed, stream);
+                sim::realism::ct::perturb_bone_model(&mut mesh, &shape, &ct, seed);
             }
             if a.reduced_model {
                 mesh = keep_regions(&mesh, &shape, bone.accessible_regions());

@@ -89,6 +89,18 @@ pub fn perturb_mesh<B: BoneShape>(
     }
 }
 
+/// [`perturb_mesh`] on the stream the surgery of `seed` draws `bone`'s model error from (one
+/// per bone, so that the femur's and the tibia's errors are independent).
+pub fn perturb_bone_model<B: BoneShape>(
+    mesh: &mut TriMesh,
+    bone: &B,
+    cfg: &CtModelError,
+    seed: u64,
+) -> ModelErrorStats {
+    let stream = 0x0c7 + u64::from(bone.kind() == crate::bone::Bone::Tibia);
+    perturb_mesh(mesh, bone, cfg, seed, stream)
+}
+
 /// Writes `dir/model_ct.stl` (the plan's surface model with the CT model error) and
 /// `dir/plan.toml` (the plan with its paths made absolute and that mesh as its only
 /// registration model); returns the plan copy and the mesh's path.
@@ -102,8 +114,7 @@ pub fn perturb_plan<B: BoneShape>(
 ) -> Result<(PathBuf, PathBuf, ModelErrorStats), Error> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let mut mesh = read_stl_m(surface_model)?;
-    let stream = 0x0c7 + u64::from(bone.kind() == crate::bone::Bone::Tibia);
-    let stats = perturb_mesh(&mut mesh, bone, cfg, seed, stream);
+    let stats = perturb_bone_model(&mut mesh, bone, cfg, seed);
     let stl = absolute(&dir.join("model_ct.stl"))?;
     crate::bone::io::write_stl(&stl, &mesh).map_err(|e| Error::Setup(e.to_string()))?;
     let text = std::fs::read_to_string(plan_file).map_err(|e| Error::io(plan_file, e))?;
@@ -156,8 +167,7 @@ pub fn write_experiment_models<B: BoneShape>(
     let mesh = read_stl_m(surface_model)?;
     let truth = labelled_model(&mesh, bone);
     let mut perturbed = mesh;
-    let stream = 0x0c7 + u64::from(bone.kind() == crate::bone::Bone::Tibia);
-    let stats = perturb_mesh(&mut perturbed, bone, cfg, seed, stream);
+    let stats = perturb_bone_model(&mut perturbed, bone, cfg, seed);
     let ct = registration::Model {
         points: perturbed.vertices,
         ..truth.clone()
