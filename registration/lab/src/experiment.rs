@@ -454,7 +454,7 @@ pub fn table2(spec: &Specimen, s: &Settings) -> Result<String, Error> {
     Ok(out)
 }
 
-/// Table 5: the porcine experiment (section 4.3) — femur 223 points over its accessible
+/// Table 5: the porcine experiment (section 4.2) — femur 223 points over its accessible
 /// regions from 15°/4 mm, tibia 111 points over A + B + C from 10°/4 mm — on the **full model**
 /// and on the **reduced model** (the model cut down to the accessible regions 1–3,
 /// [`Model::restricted_to`]). The paper: femur 2°51' / 1.43 mm on the full model, 0°23' /

@@ -45,7 +45,7 @@ pub struct Model {
 
 impl Model {
     /// The model cut down to the points labelled with one of `regions` and the triangles all of
-    /// whose corners are kept, renumbered: the paper's **reduced model** (section 4.3: the
+    /// whose corners are kept, renumbered: the paper's **reduced model** (section 4.2: the
     /// posterior compartment, which no surgeon can digitize, removed from the femur's model),
     /// so that data near its edge are not pulled onto a surface they were never taken on.
     /// `None` when the model has no region labels or none of its points is in `regions`.
