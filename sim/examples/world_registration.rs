@@ -93,7 +93,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let tmp = std::env::temp_dir().join(format!("world_registration_{}", std::process::id()));
     std::fs::create_dir_all(&tmp)?;
     let (mut within, mut planes, mut valid) = (0usize, 0usize, 0usize);
-    println!("bone   angle° mean  p95   max   | planes ≤1 mm/1° (valid only) | valid");
+    println!(
+        "bone   angle° mean  p95   max   | planes ≤1 mm/1° (valid only) | valid   | TRE actual/predicted: median, share ≤ 2×"
+    );
     for bone in [Bone::Femur, Bone::Tibia] {
         let plan = controller::plan::Plan::load(format!("data/plans/{}.toml", bone.name()))?;
         let centres = controller::app::plane_centres_ct(&plan);
@@ -101,6 +103,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let digitizer = Digitizer::new(&shape);
         let robot_from_ct = plan.default_robot_from_ct;
         let (mut angles, mut bone_within, mut bone_valid) = (Vec::new(), 0, 0);
+        let mut ratios = Vec::new();
         for seed in 1..=a.runs {
             let case = digitize(&a, &digitizer, &robot_from_ct, bone, seed, on("cartilage"))?;
             let mut mesh = sim::realism::ct::read_stl_m(Path::new(&format!(
@@ -161,6 +164,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 run_within += usize::from(verdict.valid && deg <= 1.0 && mm <= 1.0);
             }
             let angle = err.rotation.angle().to_degrees();
+            // The TRE at the plane centres: actual (against the truth) and as the registration
+            // predicted it (its covariance with the declared model error), as the surgery's.
+            let actual_tre = centres
+                .iter()
+                .map(|c| ((err * c) - c).norm())
+                .fold(0.0, f64::max);
+            let predicted_tre = reg.diagnostics.max_predicted_tre(&centres);
+            ratios.push(actual_tre / predicted_tre);
             if a.verbose {
                 println!(
                     "{} seed {seed}: {angle:.3}°, {}/{} planes, valid {}{}",
@@ -180,10 +191,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             bone_valid += usize::from(verdict.valid);
         }
         angles.sort_by(f64::total_cmp);
+        ratios.sort_by(f64::total_cmp);
         let n = angles.len();
         let bone_planes = plan.planes.len() * n;
+        let twice = ratios.iter().filter(|r| **r <= 2.0).count();
         println!(
-            "{:6} {:6.3}  {:6.3} {:6.3} | {:4}/{:<4} {:5.1}%              | {}/{}",
+            "{:6} {:6.3}  {:6.3} {:6.3} | {:4}/{:<4} {:5.1}%              | {:3}/{:<3} | {:5.2} {:5.1}%",
             bone.name(),
             angles.iter().sum::<f64>() / n as f64,
             angles[((0.95 * n as f64).ceil() as usize).clamp(1, n) - 1],
@@ -192,7 +205,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             bone_planes,
             100.0 * bone_within as f64 / bone_planes as f64,
             bone_valid,
-            n
+            n,
+            ratios[n / 2],
+            100.0 * twice as f64 / n as f64
         );
         within += bone_within;
         planes += bone_planes;
