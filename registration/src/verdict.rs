@@ -235,8 +235,14 @@ pub fn judge(reg: &Registration, check_points: Option<&[f64]>, c: &Criteria) -> 
     if let (Some(ratio), Some(a), Some(d)) = (rival_ratio, rival_angle_deg, rival_distance_mm)
         && !(ratio >= c.min_rival_ratio)
     {
+        // What to do about it, in surgery: more of the accessible surface, spread along the
+        // direction the points constrain least — not the posterior compartment, which no
+        // surgeon reaches; a model that covers it can be reduced to what can be digitized.
+        let weakest = reg.diagnostics.weakest().map_or(String::new(), |w| {
+            format!(" (the weakest direction: {})", w.name)
+        });
         reasons.push(format!(
-            "invalid: ambiguous: another minimum {a:.1}° / {d:.1} mm away fits nearly as well (score ratio {ratio:.2} < {:.2}); digitize more of the surface",
+            "invalid: ambiguous: another minimum {a:.1}° / {d:.1} mm away fits nearly as well (score ratio {ratio:.2} < {:.2}); digitize more of the accessible surface, spread wider{weakest}, or register to the model reduced to it (--model-regions)",
             c.min_rival_ratio
         ));
     }

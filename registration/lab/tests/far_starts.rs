@@ -214,6 +214,15 @@ fn the_half_turns_expose_a_tibia_turned_about_its_shaft() {
                 "{:?}",
                 v.reasons
             );
+            // The advice is what a surgeon can do: the accessible surface, the direction the
+            // points constrain least, or the reduced model.
+            assert!(
+                v.reasons.iter().any(|w| w.contains("accessible surface")
+                    && w.contains("the weakest direction: ")
+                    && w.contains("--model-regions")),
+                "{:?}",
+                v.reasons
+            );
             assert!(v.evidence.rival_angle_deg.is_some_and(|a| a > 170.0));
         } else {
             assert!(within(&b, &r, &c.truth), "seed {seed}: still half-turned");
