@@ -123,9 +123,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 model: case.landmarks.iter().map(|l| l.model_ct_m).collect(),
                 data: case.landmarks.iter().map(|l| l.data_robot_m).collect(),
             };
-            let model_error = ct.enabled.then_some(ModelError {
-                rms: ct.rms_mm.hypot(ct.slice_mm / 24f64.sqrt()) * 1e-3,
-                correlation: ct.correlation_mm * 1e-3,
+            let model_error = ct.enabled.then(|| {
+                let (rms_mm, correlation_mm) = ct.declared_mm();
+                ModelError {
+                    rms: rms_mm * 1e-3,
+                    correlation: correlation_mm * 1e-3,
+                }
             });
             let opts = Options {
                 seed,

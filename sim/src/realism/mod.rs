@@ -78,6 +78,18 @@ pub struct CtModelError {
     pub slice_mm: f64,
 }
 
+impl CtModelError {
+    /// What a registration is told of this model's accuracy, mm: the field's RMS with the
+    /// staircase's share (slice/√24: slice/√12 on a surface oblique to the scan axis, about
+    /// half of that variance on average), and the field's correlation length.
+    pub fn declared_mm(&self) -> (f64, f64) {
+        (
+            self.rms_mm.hypot(self.slice_mm / 24f64.sqrt()),
+            self.correlation_mm,
+        )
+    }
+}
+
 /// `[digitizer]`: the instrument (the paper's FARO arm).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

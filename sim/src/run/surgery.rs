@@ -277,17 +277,11 @@ pub fn true_pose(
         * Isometry3::from_parts(Translation3::identity(), rot)
 }
 
-/// What the registrar is told of the model's accuracy in `world`: the CT error field's RMS
-/// with the staircase's share (slice/√24: slice/√12 on a surface oblique to the scan axis, about
-/// half of that variance on average), its correlation length; `None` without a CT error.
+/// What the registrar is told of the model's accuracy in `world`
+/// ([`crate::realism::CtModelError::declared_mm`]); `None` without a CT error.
 fn declared_model_error_mm(world: &crate::realism::WorldErrors) -> Option<(f64, f64)> {
     let ct = &world.ct_model;
-    ct.enabled.then(|| {
-        (
-            ct.rms_mm.hypot(ct.slice_mm / 24f64.sqrt()),
-            ct.correlation_mm,
-        )
-    })
+    ct.enabled.then(|| ct.declared_mm())
 }
 
 /// The fields of a `tka-register` RESULT.json ([`registration::report::ResultReport`]) the
