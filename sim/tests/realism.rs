@@ -189,27 +189,38 @@ fn compliance_gives_way_along_the_cutting_force_by_j_c_jt_f() {
 
 /// The paper's Table 2 (femur, 144 points, 3 perturbations of 10°/10 mm here) under `options`:
 /// the mean orientation error after outlier elimination, degrees, from the markdown.
+/// The paper's conditions for the experiments here: its digitizer, 5% outliers 2–6 mm off,
+/// `trials` per cell, optionally its fiducial reference.
+fn paper_settings(
+    options: &registration::Options,
+    trials: usize,
+    seed: u64,
+    reference: bool,
+) -> tka_lab::experiment::Settings {
+    use tka_lab::experiment::{Reference, Settings};
+    let sigma = tka_lab::digitizer::sigma_from_95(0.3e-3);
+    Settings {
+        options: options.clone(),
+        noise_sigma: sigma,
+        outlier_fraction: 0.05,
+        outlier_offset: (2e-3, 6e-3),
+        trials,
+        seed,
+        reference: reference.then_some(Reference {
+            ct_sigma: 0.08e-3,
+            digitizer_sigma: sigma,
+        }),
+    }
+}
+
 fn table2_deg(
     spec: &tka_lab::experiment::Specimen,
     options: &registration::Options,
     seed: u64,
     reference: bool,
 ) -> f64 {
-    use tka_lab::experiment::{Reference, Settings, table2};
-    let sigma = tka_lab::digitizer::sigma_from_95(0.3e-3);
-    let settings = Settings {
-        options: options.clone(),
-        noise_sigma: sigma,
-        outlier_fraction: 0.05,
-        outlier_offset: (2e-3, 6e-3),
-        trials: 3,
-        seed,
-        reference: reference.then_some(Reference {
-            ct_sigma: 0.08e-3,
-            digitizer_sigma: sigma,
-        }),
-    };
-    let md = table2(spec, &settings).unwrap();
+    let settings = paper_settings(options, 3, seed, reference);
+    let md = tka_lab::experiment::table2(spec, &settings).unwrap();
     let row = md
         .lines()
         .find(|l| l.starts_with("| 10°/10 mm | orientation"))
@@ -280,5 +291,70 @@ fn the_papers_trials_on_the_ct_model_err_as_the_papers_did() {
     assert!((0.5 * paper..2.0 * paper).contains(&paper_ct), "{paper_ct}");
     // The fiducial reference moves the scored error (by its own few tenths of a degree).
     assert!(paper_ct_reference != paper_ct, "{paper_ct_reference}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_papers_table_1_finds_the_flexion_error_only_where_the_model_is_not_the_bone() {
+    // The paper's Table 1: the error is mostly a rotation about x (mediolateral: flexion),
+    // "the lack of data in the posterior compartment". On the exact bone our protocol leaves
+    // arc minutes in no particular direction; on the CT model the model error, which the
+    // accessible surfaces cannot average out in flexion, makes x the largest.
+    use tka_lab::experiment::{Specimen, table1_errors};
+    let dir = std::env::temp_dir().join(format!("tka-table1-{}", std::process::id()));
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let shape = sim::bone::Anatomy::with_size(Bone::Femur, 75e-3, 80e-3, sim::bone::Side::Right);
+    let world = WorldErrors::load(&root.join(sim::realism::REALISTIC_WORLD)).unwrap();
+    let ours = registration::Options::default();
+    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    let (mut exact, mut world_errors) = (Vec::new(), Vec::new());
+    for seed in 1..=3 {
+        let (bone_ply, ct_ply, _) = sim::realism::ct::write_experiment_models(
+            &root.join("data/bones/femur.stl"),
+            &shape,
+            &world.ct_model,
+            seed,
+            &dir,
+        )
+        .unwrap();
+        let truth = registration::read_model(&bone_ply).unwrap();
+        let ct = registration::read_model(&ct_ply).unwrap();
+        let settings = paper_settings(&ours, 10, seed, false);
+        for (model, into) in [(truth.clone(), &mut exact), (ct, &mut world_errors)] {
+            let spec = Specimen::from_model(Bone::Femur, model, "model", true)
+                .unwrap()
+                .with_truth_surface(truth.clone(), "bone")
+                .unwrap();
+            into.extend(
+                table1_errors(&spec, &settings)
+                    .unwrap()
+                    .into_iter()
+                    .map(|(_, a)| a),
+            );
+        }
+    }
+    let component = |e: &[registration::evaluate::ErrorTransform], axis: usize| {
+        rms(&e
+            .iter()
+            .map(|t| t.helical[axis].to_degrees())
+            .collect::<Vec<_>>())
+    };
+    let (wx, wy, wz) = (
+        component(&world_errors, 0),
+        component(&world_errors, 1),
+        component(&world_errors, 2),
+    );
+    let about_x = world_errors
+        .iter()
+        .filter(|e| e.helical.abs().imax() == 0)
+        .count() as f64
+        / world_errors.len() as f64;
+    // By chance, a third; measured 0.63 (19 of 30).
+    assert!(about_x >= 0.5, "about x in {about_x} of the data sets");
+    // Measured: θx 0.72°, θy 0.20°, θz 0.29° RMS.
+    assert!(wx > 1.5 * wy.max(wz), "θx {wx}° θy {wy}° θz {wz}°");
+    let ex = component(&exact, 0);
+    // Measured: 0.11°.
+    assert!(ex < 0.25 * wx, "exact bone θx {ex}° vs {wx}°");
     let _ = std::fs::remove_dir_all(&dir);
 }

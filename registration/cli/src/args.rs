@@ -23,7 +23,7 @@ pub enum Command {
     Reregister(Box<ReregisterArgs>),
     /// Compare a result with the true registration (the paper's error transformation).
     Evaluate(EvaluateArgs),
-    /// Reproduce the paper's Tables 2–4 and the plain-ICP vs protocol success rates.
+    /// Reproduce the paper's Tables 1–5 and the plain-ICP vs protocol success rates.
     Experiment(Box<ExperimentArgs>),
     /// Write a generated bone and a simulated digitization (model, data, landmarks, truth).
     Synthetic(SyntheticArgs),
@@ -339,6 +339,9 @@ pub struct EvaluateArgs {
 /// Which experiment tables.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum TableArg {
+    /// Table 1, the femur's error components in the model frame.
+    #[value(name = "1")]
+    T1,
     /// Table 2, femur multiple test.
     #[value(name = "2")]
     T2,

@@ -1,4 +1,4 @@
-//! `tka-register experiment`: Tables 2–5 of the paper and the success rates.
+//! `tka-register experiment`: Tables 1–5 of the paper and the success rates.
 
 use crate::args::{ExperimentArgs, MatchingArg, TableArg, bone_of};
 use registration::Error;
@@ -49,6 +49,9 @@ pub fn run(a: &ExperimentArgs) -> Result<(), Error> {
         let mut tables = Vec::new();
         match spec.bone {
             Bone::Femur => {
+                if want(TableArg::T1) {
+                    tables.push(experiment::table1(spec, &settings)?);
+                }
                 if want(TableArg::T2) {
                     tables.push(experiment::table2(spec, &settings)?);
                 }
@@ -89,7 +92,7 @@ pub fn run(a: &ExperimentArgs) -> Result<(), Error> {
     }
     if text.is_empty() {
         return Err(Error::Usage(
-            "no table applies to this bone (Table 2: femur; Tables 3–4: tibia)".into(),
+            "no table applies to this bone (Tables 1–2: femur; Tables 3–4: tibia)".into(),
         ));
     }
     if let Some(out) = &a.out {

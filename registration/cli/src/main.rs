@@ -1,5 +1,5 @@
 //! `tka-register`: registers a CT bone model to digitized points (the paper's protocol),
-//! evaluates a result against the truth, reproduces the paper's Tables 2–4, prepares models
+//! evaluates a result against the truth, reproduces the paper's Tables 1–5, prepares models
 //! before surgery, and publishes the result to the controller over iceoryx2.
 //!
 //! Bad input ends the program with a one-line reason on stderr and exit code 2; a failure of

@@ -314,6 +314,38 @@ fn experiment_runs_on_a_model_file_with_regions() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out).1.contains("region"));
+    // Table 1 is the femur's: on the tibia, nothing applies.
+    let out = bin()
+        .args(["experiment", "--table", "1", "--trials", "1", "--model"])
+        .arg(dir.join("tibia.ply"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out).0);
+}
+
+#[test]
+fn experiment_table_1_gives_the_six_components_next_to_the_papers() {
+    let out = bin()
+        .args(["experiment", "--table", "1", "--trials", "2"])
+        .output()
+        .unwrap();
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stderr}");
+    let rows: Vec<&str> = stdout
+        .lines()
+        .filter(|l| {
+            ["θx", "θy", "θz", "Tx", "Ty", "Tz"]
+                .iter()
+                .any(|c| l.contains(&format!("| {c} |")))
+        })
+        .collect();
+    assert_eq!(rows.len(), 6, "{stdout}");
+    // The paper's θx after outlier elimination stands next to ours.
+    assert!(
+        rows[0].contains("1°17'") && rows[0].contains("1°07'"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("of 2 data sets"), "{stdout}");
 }
 
 #[test]

@@ -1,4 +1,4 @@
-//! `tka-register experiment`: the paper's validation protocol (Tables 2–4) on a synthetic bone or
+//! `tka-register experiment`: the paper's validation protocol (Tables 1–5) on a synthetic bone or
 //! on a model file with region labels, and the plain-ICP vs full-protocol success rates.
 //!
 //! As in the paper, data sets are registered with the true transform, perturbed by
@@ -7,6 +7,9 @@
 //! position error at the fiducials' centroid, as mean ± sd, before (b.o.e.) and after (a.o.e.)
 //! outlier elimination.
 //!
+//! - Table 1, the femur's error components: the error vector's components in the model frame
+//!   (x mediolateral, y anteroposterior, z proximodistal) before and after outlier
+//!   elimination, 144 points from the 4°/2 mm the paper's preregistration left.
 //! - Table 2, femur multiple test: one data set over the accessible regions (no posterior
 //!   compartment, 144 points as in the paper), 20 perturbations each of 5°/5 mm, 10°/10 mm,
 //!   15°/15 mm.
@@ -25,7 +28,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use registration::Error;
-use registration::evaluate::error_transform;
+use registration::evaluate::{ErrorTransform, error_transform};
 use registration::geometry::centroid;
 use registration::io::Model;
 use registration::protocol::{Init, Options, Registration, register};
@@ -324,6 +327,29 @@ fn trial(
     s: &Settings,
     rng: &mut ChaCha8Rng,
 ) -> Result<([f64; 4], f64), Error> {
+    let (before, after, ms) = trial_errors(surface, spec, data_model, angle, dist, s, rng)?;
+    Ok((
+        [
+            before.angle.to_degrees(),
+            before.position_error() * 1000.0,
+            after.angle.to_degrees(),
+            after.position_error() * 1000.0,
+        ],
+        ms,
+    ))
+}
+
+/// [`trial`]'s error transformations themselves, before and after outlier elimination (their
+/// components in the model frame: Table 1), and the protocol time in ms.
+fn trial_errors(
+    surface: &Surface,
+    spec: &Specimen,
+    data_model: &[Point3<f64>],
+    angle: f64,
+    dist: f64,
+    s: &Settings,
+    rng: &mut ChaCha8Rng,
+) -> Result<(ErrorTransform, ErrorTransform, f64), Error> {
     let truth = truth();
     let data: Vec<Point3<f64>> = data_model.iter().map(|p| truth * p).collect();
     let pert = synthetic::perturbation(rng, &centroid(data_model), angle, dist);
@@ -354,15 +380,7 @@ fn trial(
         &spec.reference,
     );
     let after = error_transform(&r.model_from_data, &model_from_data, &spec.reference);
-    Ok((
-        [
-            before.angle.to_degrees(),
-            before.position_error() * 1000.0,
-            after.angle.to_degrees(),
-            after.position_error() * 1000.0,
-        ],
-        r.timing.total * 1000.0,
-    ))
+    Ok((before, after, r.timing.total * 1000.0))
 }
 
 fn cell(results: &[([f64; 4], f64)]) -> Cell {
@@ -409,6 +427,114 @@ fn tibia_mixes() -> [(&'static str, Vec<(u8, f64)>); 3] {
 
 fn femur_mix() -> Vec<(u8, f64)> {
     vec![(1, 0.75), (2, 0.25)]
+}
+
+/// The paper's Table 1 (its first femur trial, one data set): the error vector's components
+/// in the model frame (x mediolateral, y anteroposterior, z proximodistal), before and after
+/// outlier elimination — θ the helical vector's, T the translation at the reference point.
+const PAPER_TABLE1: [(&str, &str, &str); 6] = [
+    ("θx", "1°17'", "1°07'"),
+    ("θy", "0°07'", "0°12'"),
+    ("θz", "0°22'", "0°27'"),
+    ("Tx", "0.18 mm", "0.26 mm"),
+    ("Ty", "1.43 mm", "1.42 mm"),
+    ("Tz", "0.94 mm", "0.79 mm"),
+];
+
+/// Table 1's trials: data sets of 144 points over the femur's regions 1 + 2 (75/25%), each
+/// registered from where the paper's preregistration left its data ("within approximately 4°
+/// and 2 mm": a 4°/2 mm perturbation of random direction); the error transformations before
+/// and after outlier elimination, one pair per data set (10 unless `trials` says).
+pub fn table1_errors(
+    spec: &Specimen,
+    s: &Settings,
+) -> Result<Vec<(ErrorTransform, ErrorTransform)>, Error> {
+    let surface = Surface::new(&spec.model)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(s.seed ^ 0x7ab1e1);
+    let trials = if s.trials == 0 { 10 } else { s.trials };
+    (0..trials)
+        .map(|_| {
+            let data = sample(spec, 144, &femur_mix(), s, &mut rng)?;
+            let (before, after, _) =
+                trial_errors(&surface, spec, &data, 4f64.to_radians(), 2e-3, s, &mut rng)?;
+            Ok((before, after))
+        })
+        .collect()
+}
+
+/// The axis (0 = x, 1 = y, 2 = z) of `v`'s largest component in magnitude.
+fn largest_axis(v: &Vector3<f64>) -> usize {
+    v.abs().imax()
+}
+
+/// Table 1: the error vector's components in the model frame, before and after outlier
+/// elimination, next to the paper's; and how often the largest orientation component is
+/// about x and the largest position component along y, as the paper found ("the lack of data
+/// in the posterior compartment"). Returns markdown.
+pub fn table1(spec: &Specimen, s: &Settings) -> Result<String, Error> {
+    let errors = table1_errors(spec, s)?;
+    let n = errors.len();
+    let mut out = format!(
+        "Table 1 — femur error components ({}, 144 points over regions 1+2 from 4°/2 mm, {n} data sets; mean ± sd of the signed component, and its RMS, model frame)\n\n| error | component | paper b.o.e. | paper a.o.e. | b.o.e. | a.o.e. | a.o.e. RMS |\n|---|---|---|---|---|---|---|\n",
+        spec.label
+    );
+    let signed_deg = |d: f64| {
+        let sign = if d.to_degrees() * 60.0 <= -0.5 {
+            "−"
+        } else {
+            ""
+        };
+        format!("{sign}{}", deg_min(d.to_degrees().abs()))
+    };
+    for (k, (name, paper_before, paper_after)) in PAPER_TABLE1.iter().enumerate() {
+        let axis = k % 3;
+        let pick = |e: &ErrorTransform| {
+            if k < 3 {
+                e.helical[axis]
+            } else {
+                e.translation[axis]
+            }
+        };
+        let before: Vec<f64> = errors.iter().map(|(b, _)| pick(b)).collect();
+        let after: Vec<f64> = errors.iter().map(|(_, a)| pick(a)).collect();
+        let rms = (after.iter().map(|v| v * v).sum::<f64>() / n.max(1) as f64).sqrt();
+        let (kind, show): (&str, &dyn Fn((f64, f64)) -> String) = if k < 3 {
+            ("orientation", &|(m, sd)| {
+                format!("{} ± {}", signed_deg(m), deg_min(sd.to_degrees()))
+            })
+        } else {
+            ("position", &|(m, sd)| {
+                // `+ 0.0` turns a rounded −0 into 0.
+                let m = (m * 1e5).round() / 1e2 + 0.0;
+                format!("{m:.2} ± {:.2} mm", sd * 1e3)
+            })
+        };
+        let rms = if k < 3 {
+            deg_min(rms.to_degrees())
+        } else {
+            format!("{:.2} mm", rms * 1e3)
+        };
+        let _ = writeln!(
+            out,
+            "| {} | {name} | {paper_before} | {paper_after} | {} | {} | {rms} |",
+            if axis == 0 { kind } else { "" },
+            show(mean_sd(&before)),
+            show(mean_sd(&after)),
+        );
+    }
+    let about_x = errors
+        .iter()
+        .filter(|(_, a)| largest_axis(&a.helical) == 0)
+        .count();
+    let along_y = errors
+        .iter()
+        .filter(|(_, a)| largest_axis(&a.translation) == 1)
+        .count();
+    let _ = writeln!(
+        out,
+        "\nAfter outlier elimination the largest orientation component is about x in {about_x} of {n} data sets, the largest position component along y in {along_y} of {n} (the paper's one data set: both)."
+    );
+    Ok(out)
 }
 
 /// Table 2: femur multiple test. Returns markdown.

@@ -6,7 +6,7 @@
 //!   protocol.
 //! - [`digitizer`]: the one simulated digitizer (the paper's FARO arm, 0.3 mm at 95%): the
 //!   experiments' and tests' on these bones, and the simulator's on its own (`sim::digitizer`).
-//! - [`experiment`]: the paper's validation tables (Tables 2–4), the plain-ICP vs full-protocol
+//! - [`experiment`]: the paper's validation tables (Tables 1–5), the plain-ICP vs full-protocol
 //!   success rates and the vertex-matching bias, run on a generated bone or on a model file
 //!   with region labels (`tka-register experiment`).
 //!
