@@ -104,6 +104,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let robot_from_ct = plan.default_robot_from_ct;
         let (mut angles, mut bone_within, mut bone_valid) = (Vec::new(), 0, 0);
         let mut ratios = Vec::new();
+        let mut helical: Vec<nalgebra::Vector3<f64>> = Vec::new();
         for seed in 1..=a.runs {
             let case = digitize(&a, &digitizer, &robot_from_ct, bone, seed, on("cartilage"))?;
             let mut mesh = sim::realism::ct::read_stl_m(Path::new(&format!(
@@ -190,6 +191,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 );
             }
             angles.push(angle);
+            helical.push(err.rotation.scaled_axis().map(f64::to_degrees));
             bone_within += run_within;
             bone_valid += usize::from(verdict.valid);
         }
@@ -211,6 +213,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             n,
             ratios[n / 2],
             100.0 * twice as f64 / n as f64
+        );
+        let rms = |axis: usize| {
+            (helical.iter().map(|h| h[axis] * h[axis]).sum::<f64>() / n as f64).sqrt()
+        };
+        println!(
+            "{:6} the angle's components, RMS ° about x (flexion), y (varus–valgus), z (rotation): {:.3} {:.3} {:.3}",
+            "",
+            rms(0),
+            rms(1),
+            rms(2)
         );
         within += bone_within;
         planes += bone_planes;

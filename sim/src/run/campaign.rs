@@ -43,6 +43,11 @@ pub struct RegistrationStats {
     pub bone: String,
     /// Orientation error, degrees.
     pub angle_deg: Stats,
+    /// RMS over the runs of each component of the error's helical vector in the model frame
+    /// (about x mediolateral: flexion–extension, or the tibia's slope; about y
+    /// anteroposterior: varus–valgus; about z proximodistal: internal–external rotation),
+    /// degrees: which way the registration errs.
+    pub helical_rms_deg: [f64; 3],
     /// Translation error at the fiducials' centroid, mm.
     pub translation_mm: Stats,
     /// Actual TRE at the plane centres (largest), mm.
@@ -184,6 +189,10 @@ pub fn summarise(reports: &[SurgeryReport], wall_s: f64) -> CampaignReport {
             registration.push(RegistrationStats {
                 bone: line.bone.clone(),
                 angle_deg: Stats::of(&pick(&|r| Some(r.angle_deg))),
+                helical_rms_deg: [0, 1, 2].map(|axis| {
+                    let v = pick(&|r| Some(r.helical_deg[axis]));
+                    (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
+                }),
                 translation_mm: Stats::of(&pick(&|r| Some(r.translation_mm))),
                 actual_tre_mm: Stats::of(&actual),
                 predicted_tre_mm: Stats::of(&predicted),

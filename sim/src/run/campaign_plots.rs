@@ -437,6 +437,7 @@ pub(crate) mod tests {
         let reg = |bone: &str| RegistrationStats {
             bone: bone.into(),
             angle_deg: s(0.2),
+            helical_rms_deg: [0.15, 0.1, 0.05],
             translation_mm: s(0.3),
             actual_tre_mm: s(0.3),
             predicted_tre_mm: s(0.2),

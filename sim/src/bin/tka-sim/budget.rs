@@ -80,12 +80,13 @@ pub fn print(rows: &[BudgetRow]) {
         }
     }
     println!(
-        "\nPer bone: registration angle ° and translation mm (mean, max), actual and predicted TRE mm (mean), actual ≤ 2× predicted"
+        "\nPer bone: registration angle ° and translation mm (mean, max), actual and predicted TRE mm (mean), actual ≤ 2× predicted; the angle's components (RMS °) about x, y, z"
     );
     for r in rows {
         for g in &r.detail.registration {
+            let [x, y, z] = g.helical_rms_deg;
             println!(
-                "{:<10} {:<6} {:>6.3} {:>6.3}  {:>6.3} {:>6.3}  {:>6.3} {:>6.3}  {:>4.0}%",
+                "{:<10} {:<6} {:>6.3} {:>6.3}  {:>6.3} {:>6.3}  {:>6.3} {:>6.3}  {:>4.0}%  {x:>6.3} {y:>6.3} {z:>6.3}",
                 r.source,
                 g.bone,
                 g.angle_deg.mean,
@@ -98,7 +99,26 @@ pub fn print(rows: &[BudgetRow]) {
             );
         }
     }
+    // Which way each bone errs where everything is on: the budget's "why".
+    if let Some(all) = rows.iter().find(|r| r.source == "all") {
+        for g in &all.detail.registration {
+            let axis = (0..3)
+                .max_by(|&a, &b| g.helical_rms_deg[a].total_cmp(&g.helical_rms_deg[b]))
+                .unwrap_or(0);
+            println!(
+                "all: the {}'s registration errs most about {}: {:.2}° RMS",
+                g.bone, ROTATIONS[axis], g.helical_rms_deg[axis]
+            );
+        }
+    }
 }
+
+/// The rotations about the model frame's axes, in the surgeon's words.
+const ROTATIONS: [&str; 3] = [
+    "x (mediolateral axis: flexion–extension, the tibia's slope)",
+    "y (anteroposterior axis: varus–valgus)",
+    "z (proximodistal axis: internal–external rotation)",
+];
 
 pub fn run(a: &Args) -> Result<(), sim::Error> {
     let world = sim::realism::WorldErrors::load(&a.world)?;
@@ -149,6 +169,8 @@ pub fn run(a: &Args) -> Result<(), sim::Error> {
         rows.iter().map(|r| r.runs).sum::<usize>() as f64 * 60.0
             / rows.first().map_or(1.0, |r| r.detail.wall_s.max(1e-9))
     );
+    let workers = a.jobs.map_or_else(rayon::current_num_threads, |n| n.max(1));
+    println!("{}", sim::run::peak_memory(workers));
     println!("report: {}", path.display());
     if let Some(page) = files.last() {
         println!("page: {}", page.display());

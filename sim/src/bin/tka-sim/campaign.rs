@@ -95,12 +95,21 @@ pub fn run(a: &Args) -> Result<(), sim::Error> {
     }
     println!("\nRegistration (mean ± sd, max) and the predicted TRE");
     println!(
-        "{:<7} {:>20} {:>20} {:>18} {:>18} {:>6} {:>7} {:>6}",
-        "bone", "angle_deg", "translation_mm", "actual_TRE_mm", "predicted_mm", "r", "ratio", "≤2×"
+        "{:<7} {:>20} {:>20} {:>18} {:>18} {:>6} {:>7} {:>6}  {:>20}",
+        "bone",
+        "angle_deg",
+        "translation_mm",
+        "actual_TRE_mm",
+        "predicted_mm",
+        "r",
+        "ratio",
+        "≤2×",
+        "RMS° about x y z"
     );
     for g in &r.registration {
+        let [x, y, z] = g.helical_rms_deg;
         println!(
-            "{:<7} {:>20} {:>20} {:>18} {:>18} {:>6.2} {:>7.2} {:>5.0}%",
+            "{:<7} {:>20} {:>20} {:>18} {:>18} {:>6.2} {:>7.2} {:>5.0}%  {x:>6.3} {y:>6.3} {z:>6.3}",
             g.bone,
             format!(
                 "{:.3}±{:.3} {:.3}",
@@ -129,6 +138,7 @@ pub fn run(a: &Args) -> Result<(), sim::Error> {
         100.0 * r.cuts_within_1mm,
         r.wall_s
     );
+    println!("{}", sim::run::peak_memory(rayon::current_num_threads()));
     println!("report: {}", path.display());
     if !r.passed {
         return Err(sim::Error::Setup("the campaign missed its goals".into()));
