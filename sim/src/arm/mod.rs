@@ -83,7 +83,9 @@ struct Sent {
 /// joint's backlash (a dead band of full width `backlash_rad`: the link follows the motor
 /// only once the motor has taken up the play), its compliance under the torque the cutting
 /// force puts on it (`δq = C · Jᵀ F`, with the bone's force on the burr of the world's last
-/// step), and DH parameters that differ from the nominal model's.
+/// step), and DH parameters that differ from the nominal model's; past the flange, a burr
+/// that bends across its axis under the same force; and the bone's fixation, which gives
+/// under the force the burr puts on the bone (the world moves the bone: [`ArmTruth::fixation`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ArmTruth {
     /// The true kinematics (the nominal arm's tool and base, other DH links).
@@ -92,6 +94,21 @@ pub struct ArmTruth {
     pub compliance_rad_per_nm: Joints,
     /// Backlash, full width, rad.
     pub backlash_rad: Joints,
+    /// Lateral compliance of the burr at its centre, m/N (0: rigid).
+    pub burr_compliance_m_per_n: f64,
+    /// The bone's fixation compliance (none: rigid); the stage gives it to the world's bones
+    /// unless a bone-motion script sets its own.
+    pub fixation: Option<crate::cutting::motion::Fixation>,
+}
+
+/// The burr's bend: the part of the force `force_n` on it across its axis `axis` (unit, robot
+/// frame) times the lateral compliance, m.
+pub fn burr_bend(
+    force_n: &nalgebra::Vector3<f64>,
+    axis: &nalgebra::Vector3<f64>,
+    compliance_m_per_n: f64,
+) -> nalgebra::Vector3<f64> {
+    (force_n - axis * axis.dot(force_n)) * compliance_m_per_n
 }
 
 /// Backlash: each link angle follows its motor angle `q` only once the motor has taken up
@@ -283,7 +300,11 @@ impl<K: ToolKinematics> SimArm<K> {
             &self.force_filtered_n,
             &t.compliance_rad_per_nm,
         );
-        self.tool_pose = t.kin.fk(&q_eff);
+        let mut pose = t.kin.fk(&q_eff);
+        let axis = pose.rotation * nalgebra::Vector3::z();
+        pose.translation.vector +=
+            burr_bend(&self.force_filtered_n, &axis, t.burr_compliance_m_per_n);
+        self.tool_pose = pose;
         self.tool_pose
     }
 

@@ -16,7 +16,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use safety::Wrench;
 
 use super::bone::{Cutter, VoxelBone};
-use super::motion::{CUTTING_RATE_M3_S, MotionScript, MotionState, RAPID_SPEED_M_S};
+use super::motion::{CUTTING_RATE_M3_S, Fixation, MotionScript, MotionState, RAPID_SPEED_M_S};
 
 /// A slow or resting burr still catches up this often, so the removal rate falls to zero.
 const CARVE_AT_LEAST_NS: u64 = 10_000_000;
@@ -162,6 +162,23 @@ impl World {
             .map(|b| (b.name(), *b.robot_from_ct()))
             .collect();
         self.motion = Some(MotionState::new(script, &bones));
+    }
+
+    /// Gives the bones the fixation compliance `f` unless a bone-motion script set its own (the
+    /// realistic world's `[arm]`); a world without a script gets one with no events. Set up
+    /// before a run, after [`World::set_bone_motion`].
+    pub fn set_fixation_unless_scripted(&mut self, f: Fixation) {
+        match self.motion.as_mut() {
+            Some(m) => {
+                if m.fixation.is_none() {
+                    m.fixation = Some(f);
+                }
+            }
+            None => self.set_bone_motion(&MotionScript {
+                fixation: Some(f),
+                ..MotionScript::default()
+            }),
+        }
     }
 
     /// The displacement of bone `index` from the pose it had when the motion was set up

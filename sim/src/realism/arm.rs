@@ -3,7 +3,9 @@
 //! nominal model's burr position error over the workspace around the knee has the world's
 //! calibrated residual (RMS); its joints give under the cutting force (compliance) and have a
 //! dead band (backlash). The simulated arm ([`crate::arm::SimArm`]) applies all three between
-//! the joints its encoders measure and the burr; the controller never sees them.
+//! the joints its encoders measure and the burr; the controller never sees them. Past the
+//! flange the burr bends across its axis under the same force, and the bone's fixation gives
+//! under the force the burr puts on the bone (the world moves the bone).
 
 use controller::kinematics::Puma560;
 use nalgebra::Vector3;
@@ -14,6 +16,7 @@ use safety::Joints;
 
 use super::ArmErrors;
 use crate::arm::ArmTruth;
+use crate::cutting::motion::Fixation;
 
 /// How far around the reference joints the residual is measured, rad (±20°).
 const WORKSPACE_RAD: f64 = 0.35;
@@ -68,6 +71,11 @@ pub fn true_arm(nominal: &Puma560, cfg: &ArmErrors, q_ref: &Joints, seed: u64) -
         kin: make(k),
         compliance_rad_per_nm: cfg.compliance_rad_per_nm,
         backlash_rad: cfg.backlash_deg.map(f64::to_radians),
+        burr_compliance_m_per_n: cfg.burr_compliance_mm_per_n * 1e-3,
+        fixation: (cfg.fixation_compliance_mm_per_n > 0.0).then(|| Fixation {
+            stiffness_n_per_m: 1.0 / (cfg.fixation_compliance_mm_per_n * 1e-3),
+            time_constant_s: crate::arm::COMPLIANCE_TAU_S,
+        }),
     }
 }
 

@@ -117,6 +117,14 @@ pub struct ArmErrors {
     pub compliance_rad_per_nm: [f64; 6],
     /// Backlash (dead band, full width), degrees, per joint.
     pub backlash_deg: [f64; 6],
+    /// Lateral compliance of the burr on its shaft and handpiece, at the burr centre, mm/N:
+    /// the burr gives under the force across its axis (0 or absent: rigid).
+    #[serde(default)]
+    pub burr_compliance_mm_per_n: f64,
+    /// Compliance of the bone's fixation (pins, leg holder) under the force the burr puts on
+    /// the bone, mm/N (0 or absent: rigid).
+    #[serde(default)]
+    pub fixation_compliance_mm_per_n: f64,
 }
 
 /// `[reference]`: the truth known through the fiducials, as in the paper's trials.
@@ -186,6 +194,8 @@ impl WorldErrors {
                 joint_offset_sigma_deg: 0.1,
                 compliance_rad_per_nm: [1e-5, 1e-5, 1e-5, 3e-5, 3e-5, 3e-5],
                 backlash_deg: [0.02; 6],
+                burr_compliance_mm_per_n: 0.02,
+                fixation_compliance_mm_per_n: 0.01,
             },
             reference: ReferenceErrors {
                 enabled: true,
@@ -295,6 +305,18 @@ impl WorldErrors {
             range("arm.backlash_deg", v, 0.0, 1.0)?;
         }
         range(
+            "arm.burr_compliance_mm_per_n",
+            a.burr_compliance_mm_per_n,
+            0.0,
+            1.0,
+        )?;
+        range(
+            "arm.fixation_compliance_mm_per_n",
+            a.fixation_compliance_mm_per_n,
+            0.0,
+            1.0,
+        )?;
+        range(
             "reference.ct_sigma_mm",
             self.reference.ct_sigma_mm,
             0.0,
@@ -341,6 +363,25 @@ mod tests {
         std::fs::write(&path, "[ct_model]\nenabled = true\nrms = 1\n").unwrap();
         let e = WorldErrors::load(&path).unwrap_err().to_string();
         assert!(e.contains("line 3") && e.contains("rms"), "{e}");
+    }
+
+    #[test]
+    fn a_world_file_of_before_the_burr_and_fixation_keeps_them_rigid() {
+        let text = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/worlds/realistic.toml"),
+        )
+        .unwrap();
+        let old: String = text
+            .lines()
+            .filter(|l| !l.starts_with("burr_compliance") && !l.starts_with("fixation_compliance"))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        assert_ne!(old, text);
+        let w: WorldErrors = toml::from_str(&old).unwrap();
+        assert_eq!(w.arm.burr_compliance_mm_per_n, 0.0);
+        assert_eq!(w.arm.fixation_compliance_mm_per_n, 0.0);
+        let new: WorldErrors = toml::from_str(&text).unwrap();
+        assert_eq!(new.arm.burr_compliance_mm_per_n, 0.02);
     }
 
     #[test]

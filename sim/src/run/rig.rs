@@ -153,11 +153,15 @@ impl Theatre {
         if let Some(script) = &self.hardware.bone_motion {
             world.set_bone_motion(script);
         }
+        let truth = arm_truth.or(self.hardware.arm.truth);
+        if let Some(f) = truth.and_then(|t| t.fixation) {
+            world.set_fixation_unless_scripted(f);
+        }
         let world = world.into_shared();
         let arm = SimArm::new(
             SimArmParams {
                 seed: Some(seed),
-                truth: arm_truth.or(self.hardware.arm.truth),
+                truth,
                 ..self.hardware.arm.clone()
             },
             q0_rad,
