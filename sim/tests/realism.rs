@@ -358,3 +358,48 @@ fn the_papers_table_1_finds_the_flexion_error_only_where_the_model_is_not_the_bo
     assert!(ex < 0.25 * wx, "exact bone θx {ex}° vs {wx}°");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_robot_reads_its_own_error_so_a_cut_in_the_same_pose_lands_on_the_point() {
+    use controller::kinematics::IkOptions;
+    use sim::realism::arm::robot_reading;
+    let nominal = Puma560::corke().with_tool(Isometry3::translation(0.0, 0.0, 0.15));
+    let q = [0.1, 0.8, -2.6, 0.2, 0.7, 0.1];
+    let truth = true_arm(&nominal, &WorldErrors::realistic().arm, &q, 3);
+    let home = nominal.fk(&q);
+    let mut misread = Vec::new();
+    for k in 0..27 {
+        let d = Vector3::new(
+            f64::from(k % 3) - 1.0,
+            f64::from((k / 3) % 3) - 1.0,
+            f64::from(k / 9) - 1.0,
+        ) * 0.03;
+        let p = nalgebra::Point3::from(home.translation.vector + d);
+        let read = robot_reading(&truth, &nominal, &q, &p).unwrap();
+        misread.push((read - p).norm());
+        // The controller cuts at the point it read, in the pose it read it in: the true arm
+        // takes the burr back to the point touched (to a micrometre: the nominal model gives
+        // the read joints a slightly different orientation than the true arm had).
+        let target = Isometry3::from_parts(Translation3::from(read.coords), home.rotation);
+        let q_cut = nominal
+            .ik_nearest(&target, &q, &IkOptions::default())
+            .unwrap()
+            .q_rad;
+        let cut = truth.kin.fk(&q_cut).translation.vector;
+        assert!(
+            (cut - p.coords).norm() < 1e-6,
+            "{}",
+            (cut - p.coords).norm()
+        );
+    }
+    // What it reads is off by the arm's kinematic error (0.3 mm RMS over the workspace).
+    let rms = (misread.iter().map(|m| m * m).sum::<f64>() / misread.len() as f64).sqrt();
+    assert!((0.05e-3..1.0e-3).contains(&rms), "{rms}");
+    // An arm that is its model reads the point itself.
+    let exact = sim::arm::ArmTruth {
+        kin: nominal,
+        ..truth
+    };
+    let p = nalgebra::Point3::from(home.translation.vector);
+    assert!((robot_reading(&exact, &nominal, &q, &p).unwrap() - p).norm() < 1e-9);
+}

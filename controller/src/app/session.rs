@@ -212,6 +212,20 @@ impl<R, F, S, M, H: LoopHooks<R, F, S, M>> LoopHooks<R, F, S, M> for AutoStart<H
     }
 }
 
+/// Where the arm waits at the start of a session: where the first bone's trajectory would start
+/// at its default placement (a simulated operating room draws its arm's errors around it).
+pub fn waiting_joints(first: &BonePlan) -> Result<safety::Joints, AppError> {
+    Ok(plan_bone(
+        first,
+        &Puma560::corke(),
+        &first.plan.default_robot_from_ct,
+        0,
+    )
+    .map_err(|f| AppError::Plan(format!("{}: {}", first.plan.source.display(), f.message)))?
+    .trajectory
+    .start_joints())
+}
+
 /// What the unattended operator does after a cycle in `mode` (when `enabled`): powers the
 /// drives once start-up is done, then holds the enabling device and starts the job once Ready.
 /// Shared by `--auto-start` and the simulator's unattended runs; every command it gives is
@@ -290,17 +304,7 @@ where
         wiring.config.safety_inputs = super::InputSource::Hardware;
     }
     let (arm, config) = (wiring.arm, wiring.config.clone());
-    // The arm waits where the first bone's trajectory would start at its default placement.
-    let first = &plans[0];
-    let q0_rad = plan_bone(
-        first,
-        &Puma560::corke(),
-        &first.plan.default_robot_from_ct,
-        0,
-    )
-    .map_err(|f| AppError::Plan(format!("{}: {}", first.plan.source.display(), f.message)))?
-    .trajectory
-    .start_joints();
+    let q0_rad = waiting_joints(&plans[0])?;
 
     let isolation = cfg.isolation.clone().or_else(Isolation::from_env);
     let ipc_config =

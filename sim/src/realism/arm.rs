@@ -7,8 +7,8 @@
 //! flange the burr bends across its axis under the same force, and the bone's fixation gives
 //! under the force the burr puts on the bone (the world moves the bone).
 
-use controller::kinematics::Puma560;
-use nalgebra::Vector3;
+use controller::kinematics::{IkOptions, Puma560};
+use nalgebra::{Isometry3, Point3, Translation3, Vector3, Vector6};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -77,6 +77,48 @@ pub fn true_arm(nominal: &Puma560, cfg: &ArmErrors, q_ref: &Joints, seed: u64) -
             time_constant_s: crate::arm::COMPLIANCE_TAU_S,
         }),
     }
+}
+
+/// What the robot reads when its probe tip (the burr centre) touches `p_robot` (robot frame):
+/// the true arm brings the tip there in the orientation the nominal model gives `q_ref`, the
+/// encoders read its joints, and the nominal model turns them into a position. The
+/// difference from `p_robot` is the arm's kinematic error there, the one a cut in that pose is
+/// made with. `None` where no joints near the nominal solution reach `p_robot`.
+pub fn robot_reading(
+    truth: &ArmTruth,
+    nominal: &Puma560,
+    q_ref: &Joints,
+    p_robot: &Point3<f64>,
+) -> Option<Point3<f64>> {
+    let target = Isometry3::from_parts(
+        Translation3::from(p_robot.coords),
+        nominal.fk(q_ref).rotation,
+    );
+    let q_nominal = nominal
+        .ik_nearest(&target, q_ref, &IkOptions::default())
+        .ok()?
+        .q_rad;
+    let q = reach(&truth.kin, &target, q_nominal)?;
+    Some(Point3::from(nominal.fk(&q).translation.vector))
+}
+
+/// Joints near `q` at which `kin` puts its tool at `target`: Newton steps on the geometric
+/// Jacobian (`[v; ω]`, robot frame), to a nanometre; `None` if they do not get there.
+fn reach(kin: &Puma560, target: &Isometry3<f64>, mut q: Joints) -> Option<Joints> {
+    for _ in 0..12 {
+        let pose = kin.fk(&q);
+        let ep = target.translation.vector - pose.translation.vector;
+        let eo = (target.rotation * pose.rotation.inverse()).scaled_axis();
+        if ep.norm() < 1e-9 && eo.norm() < 1e-9 {
+            return Some(q);
+        }
+        let e = Vector6::new(ep.x, ep.y, ep.z, eo.x, eo.y, eo.z);
+        let dq = kin.jacobian(&q).lu().solve(&e)?;
+        for (qi, d) in q.iter_mut().zip(dq.iter()) {
+            *qi += d;
+        }
+    }
+    None
 }
 
 #[cfg(test)]

@@ -96,6 +96,24 @@ impl CtModelError {
 pub struct DigitizerNoise {
     /// 95% of the 3D errors below this, mm (the FARO 806: 0.30 mm).
     pub noise_95_mm: f64,
+    /// What touches the points (absent: the FARO arm).
+    #[serde(default)]
+    pub instrument: Instrument,
+}
+
+/// What digitizes the bone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Instrument {
+    /// A calibrated measuring arm (the paper's FARO): its noise only; the robot's kinematic
+    /// error is in the cut, not in the points.
+    #[default]
+    Faro,
+    /// The robot itself, its burr centre as the probe tip: every point and landmark is read
+    /// through the nominal model at the joints the true arm touches it with
+    /// ([`arm::robot_reading`]), so the arm's kinematic error is in the points too — the same
+    /// error the cut is made with.
+    Robot,
 }
 
 /// `[arm]`: the simulated Puma 560 is not the controller's nominal model.
@@ -185,7 +203,10 @@ impl WorldErrors {
                 enabled: true,
                 layer: CartilageLayer::default(),
             },
-            digitizer: DigitizerNoise { noise_95_mm: 0.30 },
+            digitizer: DigitizerNoise {
+                noise_95_mm: 0.30,
+                instrument: Instrument::Faro,
+            },
             arm: ArmErrors {
                 enabled: true,
                 residual_rms_mm: 0.3,

@@ -44,7 +44,7 @@ use crate::error::Error;
 use crate::evaluate::{BoneReport, EvalParams, write_bone_outputs_with};
 use crate::ft::SimForceSensor;
 use crate::monitor::SimBoneMonitor;
-use crate::realism::WorldErrors;
+use crate::realism::{Instrument, WorldErrors};
 
 /// The goal a plane must meet, as the paper and the domain set it: 1 mm and 1°.
 pub const GOAL_MM: f64 = 1.0;
@@ -165,6 +165,9 @@ pub struct SurgeryReport {
     pub world_sources: Vec<String>,
     /// Where the points were digitized (`accessible`, `off-cartilage`).
     pub digitizing_pattern: crate::digitizer::Pattern,
+    /// What digitized them (`faro`, `robot`; the robot reads through its own kinematic error
+    /// only when the world's arm is on).
+    pub digitizing_instrument: Instrument,
     /// The CT model error per bone, when it was on.
     pub ct_model_error: Vec<(String, crate::realism::ct::ModelErrorStats)>,
     /// With a bone-motion script (`tka-sim surgery --bone-motion`): each stop for bone motion
@@ -374,6 +377,18 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
     let theatre = Theatre::load(&files, opts.rate_hz, opts.hardware.clone())?;
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    // The arm as it really is (the realistic world's `[arm]`), drawn around where the session
+    // will wait: the arm that digitizes (when the robot is the instrument) and cuts.
+    let arm_truth = match opts.world.arm.enabled {
+        true => {
+            let q0 = controller::app::session::waiting_joints(&theatre.bones[0].plan)
+                .map_err(|e| Error::Setup(e.to_string()))?;
+            let truth =
+                crate::realism::arm::true_arm(&theatre.arm, &opts.world.arm, &q0, opts.seed);
+            Some((truth, q0))
+        }
+        false => None,
+    };
 
     // 1–2: true poses and digitizing.
     let mut true_poses = Vec::new();
@@ -394,9 +409,15 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
             landmark_error_m: opts.landmark_error_mm * 1e-3,
             ..digitizer(opts, opts.seed.wrapping_mul(31).wrapping_add(i as u64))
         };
-        let case = Digitizer::new(&tb.shape)
+        let mut case = Digitizer::new(&tb.shape)
             .digitize(&pose, &cfg)
             .map_err(|e| Error::Setup(format!("digitizing the {}: {e}", tb.bone().name())))?;
+        if opts.world.digitizer.instrument == Instrument::Robot
+            && let Some((truth, q0)) = &arm_truth
+        {
+            read_with_the_robot(&mut case, truth, &theatre.arm, q0)
+                .map_err(|e| Error::Setup(format!("digitizing the {}: {e}", tb.bone().name())))?;
+        }
         write_case(&dir, &case, &cfg).map_err(|e| Error::Setup(e.to_string()))?;
         let targets = plane_centres_ct(&tb.plan.plan);
         write_points_csv(&dir.join("targets.csv"), &targets)?;
@@ -516,10 +537,8 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
     let stage_poses = true_poses.clone();
     let hook_progress = progress.clone();
     let seed = opts.seed;
-    let arm_errors = opts.world.arm.enabled.then_some(opts.world.arm);
+    let truth = arm_truth.map(|(t, _)| t);
     let make = move |ctx: &controller::app::session::RigContext| {
-        let truth = arm_errors
-            .map(|a| crate::realism::arm::true_arm(&stage_theatre.arm, &a, &ctx.q0_rad, seed));
         let mut stage = stage_theatre.instantiate_with(&stage_poses, ctx.q0_rad, seed, truth);
         stage
             .ft
@@ -651,12 +670,42 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
             .map(String::from)
             .collect(),
         digitizing_pattern: opts.pattern,
+        digitizing_instrument: opts.world.digitizer.instrument,
         ct_model_error,
     })
 }
 
 /// The surgery's digitizer, seeded `seed`: its instrument noise and the world's cartilage
 /// layer (the first registration's and every re-registration's points).
+/// The robot as the instrument: every point and landmark of `case` as the robot reads it
+/// ([`crate::realism::arm::robot_reading`]), the true arm `truth` touching it in the pose of
+/// `q0` (where the session waits), the nominal arm `nominal` reading it.
+fn read_with_the_robot(
+    case: &mut crate::digitizer::DigitizedCase,
+    truth: &crate::arm::ArmTruth,
+    nominal: &controller::kinematics::Puma560,
+    q0: &safety::Joints,
+) -> Result<(), String> {
+    let read = |p: &mut Point3<f64>| {
+        *p = crate::realism::arm::robot_reading(truth, nominal, q0, p).ok_or_else(|| {
+            format!(
+                "the robot cannot reach the point ({:.1}, {:.1}, {:.1}) mm to touch it",
+                p.x * 1e3,
+                p.y * 1e3,
+                p.z * 1e3
+            )
+        })?;
+        Ok::<(), String>(())
+    };
+    for p in &mut case.points_robot_m {
+        read(p)?;
+    }
+    for l in &mut case.landmarks {
+        read(&mut l.data_robot_m)?;
+    }
+    Ok(())
+}
+
 fn digitizer(opts: &SurgeryOptions, seed: u64) -> DigitizerConfig {
     DigitizerConfig {
         noise_95_m: opts.noise_mm * 1e-3,

@@ -38,6 +38,8 @@ pub struct Args {
     world: PathBuf,
     #[command(flatten)]
     pattern: crate::world::PatternArgs,
+    #[command(flatten)]
+    instrument: crate::world::InstrumentArgs,
 }
 
 fn s3(x: &sim::run::budget::Spread) -> String {
@@ -121,7 +123,8 @@ const ROTATIONS: [&str; 3] = [
 ];
 
 pub fn run(a: &Args) -> Result<(), sim::Error> {
-    let world = sim::realism::WorldErrors::load(&a.world)?;
+    let mut world = sim::realism::WorldErrors::load(&a.world)?;
+    a.instrument.apply(&mut world);
     let base = SurgeryOptions {
         plans: a.plan.clone(),
         seed: a.first_seed,

@@ -21,6 +21,27 @@ pub struct WorldArgs {
     /// truth is known), as `tka-sim cut` runs.
     #[arg(long, conflicts_with_all = ["without", "only"])]
     pub exact: bool,
+    #[command(flatten)]
+    pub instrument: InstrumentArgs,
+}
+
+/// What digitizes the bone (`surgery`, `campaign`, `budget`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct InstrumentArgs {
+    /// The digitizing instrument, instead of the world file's `digitizer.instrument`: `faro`,
+    /// a calibrated measuring arm; `robot`, the robot's own burr centre, its kinematic error in
+    /// the points as in the cut (docs/sim.md, "The world file").
+    #[arg(long, value_enum)]
+    pub instrument: Option<sim::realism::Instrument>,
+}
+
+impl InstrumentArgs {
+    /// `w` with the instrument these options name.
+    pub fn apply(&self, w: &mut WorldErrors) {
+        if let Some(i) = self.instrument {
+            w.digitizer.instrument = i;
+        }
+    }
 }
 
 /// Where the digitizing protocol asks for points (`surgery`, `campaign`, `budget`).
@@ -69,6 +90,7 @@ impl WorldArgs {
                 w.set(*s, true);
             }
         }
+        self.instrument.apply(&mut w);
         Ok(w)
     }
 }
