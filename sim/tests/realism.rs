@@ -189,6 +189,58 @@ fn compliance_gives_way_along_the_cutting_force_by_j_c_jt_f() {
 
 /// The paper's Table 2 (femur, 144 points, 3 perturbations of 10°/10 mm here) under `options`:
 /// the mean orientation error after outlier elimination, degrees, from the markdown.
+/// What the paper's trials on the femur share: a scratch folder `NAME-PID`, the default-size
+/// femur and the realistic world.
+struct FemurExperiment {
+    dir: std::path::PathBuf,
+    root: std::path::PathBuf,
+    shape: sim::bone::Anatomy,
+    world: WorldErrors,
+}
+
+impl FemurExperiment {
+    fn new(name: &str) -> Self {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        Self {
+            dir: std::env::temp_dir().join(format!("{name}-{}", std::process::id())),
+            world: WorldErrors::load(&root.join(sim::realism::REALISTIC_WORLD)).unwrap(),
+            shape: sim::bone::Anatomy::with_size(Bone::Femur, 75e-3, 80e-3, sim::bone::Side::Right),
+            root,
+        }
+    }
+
+    /// World draw `seed`: the true bone and its CT model (labelled meshes), and the error's
+    /// figures.
+    fn models(
+        &self,
+        seed: u64,
+    ) -> (
+        registration::Model,
+        registration::Model,
+        sim::realism::ct::ModelErrorStats,
+    ) {
+        let (bone_ply, ct_ply, stats) = sim::realism::ct::write_experiment_models(
+            &self.root.join("data/bones/femur.stl"),
+            &self.shape,
+            &self.world.ct_model,
+            seed,
+            &self.dir,
+        )
+        .unwrap();
+        (
+            registration::read_model(&bone_ply).unwrap(),
+            registration::read_model(&ct_ply).unwrap(),
+            stats,
+        )
+    }
+}
+
+impl Drop for FemurExperiment {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
 /// The paper's conditions for the experiments here: its digitizer, 5% outliers 2–6 mm off,
 /// `trials` per cell, optionally its fiducial reference.
 fn paper_settings(
@@ -235,10 +287,7 @@ fn table2_deg(
 fn the_papers_trials_on_the_ct_model_err_as_the_papers_did() {
     use registration::icp::{IcpOptions, Metric};
     use tka_lab::experiment::Specimen;
-    let dir = std::env::temp_dir().join(format!("tka-ct-model-{}", std::process::id()));
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let shape = sim::bone::Anatomy::with_size(Bone::Femur, 75e-3, 80e-3, sim::bone::Side::Right);
-    let world = WorldErrors::load(&root.join(sim::realism::REALISTIC_WORLD)).unwrap();
+    let femur = FemurExperiment::new("tka-ct-model");
     // The paper's algorithm: point-to-point on the model's points, its 0.5° restarts.
     let paper_algorithm = registration::Options {
         icp: IcpOptions {
@@ -254,17 +303,8 @@ fn the_papers_trials_on_the_ct_model_err_as_the_papers_did() {
     let (mut ours_bone, mut ours_ct, mut paper_ct, mut paper_ct_reference) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for seed in 1..=draws {
-        let (bone_ply, ct_ply, stats) = sim::realism::ct::write_experiment_models(
-            &root.join("data/bones/femur.stl"),
-            &shape,
-            &world.ct_model,
-            seed,
-            &dir,
-        )
-        .unwrap();
+        let (truth, ct, stats) = femur.models(seed);
         assert!((stats.rms_mm - 0.42).abs() < 0.05, "{stats:?}");
-        let truth = registration::read_model(&bone_ply).unwrap();
-        let ct = registration::read_model(&ct_ply).unwrap();
         // Both labelled, the same mesh, the CT model's vertices moved.
         assert_eq!(truth.triangles, ct.triangles);
         assert_eq!(truth.regions, ct.regions);
@@ -291,7 +331,6 @@ fn the_papers_trials_on_the_ct_model_err_as_the_papers_did() {
     assert!((0.5 * paper..2.0 * paper).contains(&paper_ct), "{paper_ct}");
     // The fiducial reference moves the scored error (by its own few tenths of a degree).
     assert!(paper_ct_reference != paper_ct, "{paper_ct_reference}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -301,24 +340,12 @@ fn the_papers_table_1_finds_the_flexion_error_only_where_the_model_is_not_the_bo
     // arc minutes in no particular direction; on the CT model the model error, which the
     // accessible surfaces cannot average out in flexion, makes x the largest.
     use tka_lab::experiment::{Specimen, table1_errors};
-    let dir = std::env::temp_dir().join(format!("tka-table1-{}", std::process::id()));
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let shape = sim::bone::Anatomy::with_size(Bone::Femur, 75e-3, 80e-3, sim::bone::Side::Right);
-    let world = WorldErrors::load(&root.join(sim::realism::REALISTIC_WORLD)).unwrap();
+    let femur = FemurExperiment::new("tka-table1");
     let ours = registration::Options::default();
     let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
     let (mut exact, mut world_errors) = (Vec::new(), Vec::new());
     for seed in 1..=3 {
-        let (bone_ply, ct_ply, _) = sim::realism::ct::write_experiment_models(
-            &root.join("data/bones/femur.stl"),
-            &shape,
-            &world.ct_model,
-            seed,
-            &dir,
-        )
-        .unwrap();
-        let truth = registration::read_model(&bone_ply).unwrap();
-        let ct = registration::read_model(&ct_ply).unwrap();
+        let (truth, ct, _) = femur.models(seed);
         let settings = paper_settings(&ours, 10, seed, false);
         for (model, into) in [(truth.clone(), &mut exact), (ct, &mut world_errors)] {
             let spec = Specimen::from_model(Bone::Femur, model, "model", true)
@@ -356,7 +383,6 @@ fn the_papers_table_1_finds_the_flexion_error_only_where_the_model_is_not_the_bo
     let ex = component(&exact, 0);
     // Measured: 0.11°.
     assert!(ex < 0.25 * wx, "exact bone θx {ex}° vs {wx}°");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -316,8 +316,15 @@ fn sample_near_vertices(
     out
 }
 
-/// Registers one perturbed data set; returns (angle before, position before, angle after,
-/// position after) in degrees and mm, and the protocol time in ms.
+/// One registered data set: the error transformations before and after outlier elimination
+/// (their components in the model frame are Table 1's), and the protocol time.
+struct Trial {
+    before: ErrorTransform,
+    after: ErrorTransform,
+    ms: f64,
+}
+
+/// Registers one perturbed data set.
 fn trial(
     surface: &Surface,
     spec: &Specimen,
@@ -326,30 +333,7 @@ fn trial(
     dist: f64,
     s: &Settings,
     rng: &mut ChaCha8Rng,
-) -> Result<([f64; 4], f64), Error> {
-    let (before, after, ms) = trial_errors(surface, spec, data_model, angle, dist, s, rng)?;
-    Ok((
-        [
-            before.angle.to_degrees(),
-            before.position_error() * 1000.0,
-            after.angle.to_degrees(),
-            after.position_error() * 1000.0,
-        ],
-        ms,
-    ))
-}
-
-/// [`trial`]'s error transformations themselves, before and after outlier elimination (their
-/// components in the model frame: Table 1), and the protocol time in ms.
-fn trial_errors(
-    surface: &Surface,
-    spec: &Specimen,
-    data_model: &[Point3<f64>],
-    angle: f64,
-    dist: f64,
-    s: &Settings,
-    rng: &mut ChaCha8Rng,
-) -> Result<(ErrorTransform, ErrorTransform, f64), Error> {
+) -> Result<Trial, Error> {
     let truth = truth();
     let data: Vec<Point3<f64>> = data_model.iter().map(|p| truth * p).collect();
     let pert = synthetic::perturbation(rng, &centroid(data_model), angle, dist);
@@ -380,21 +364,27 @@ fn trial_errors(
         &spec.reference,
     );
     let after = error_transform(&r.model_from_data, &model_from_data, &spec.reference);
-    Ok((before, after, r.timing.total * 1000.0))
+    Ok(Trial {
+        before,
+        after,
+        ms: r.timing.total * 1000.0,
+    })
 }
 
-fn cell(results: &[([f64; 4], f64)]) -> Cell {
-    let col = |k: usize| results.iter().map(|r| r.0[k]).collect::<Vec<_>>();
-    let mut times: Vec<f64> = results.iter().map(|r| r.1).collect();
+fn cell(results: &[Trial]) -> Cell {
+    let deg = |e: &ErrorTransform| e.angle.to_degrees();
+    let mm = |e: &ErrorTransform| e.position_error() * 1000.0;
+    let col = |f: &dyn Fn(&Trial) -> f64| results.iter().map(f).collect::<Vec<_>>();
+    let mut times = col(&|r| r.ms);
     times.sort_by(f64::total_cmp);
     Cell {
-        angle_before: mean_sd(&col(0)),
-        position_before: mean_sd(&col(1)),
-        angle_after: mean_sd(&col(2)),
-        position_after: mean_sd(&col(3)),
+        angle_before: mean_sd(&col(&|r| deg(&r.before))),
+        position_before: mean_sd(&col(&|r| mm(&r.before))),
+        angle_after: mean_sd(&col(&|r| deg(&r.after))),
+        position_after: mean_sd(&col(&|r| mm(&r.after))),
         success: results
             .iter()
-            .filter(|r| r.0[2] < 1.0 && r.0[3] < 1.0)
+            .filter(|r| deg(&r.after) < 1.0 && mm(&r.after) < 1.0)
             .count() as f64
             / results.len().max(1) as f64,
         median_ms: times.get(times.len() / 2).copied().unwrap_or(0.0),
@@ -455,9 +445,8 @@ pub fn table1_errors(
     (0..trials)
         .map(|_| {
             let data = sample(spec, 144, &femur_mix(), s, &mut rng)?;
-            let (before, after, _) =
-                trial_errors(&surface, spec, &data, 4f64.to_radians(), 2e-3, s, &mut rng)?;
-            Ok((before, after))
+            let t = trial(&surface, spec, &data, 4f64.to_radians(), 2e-3, s, &mut rng)?;
+            Ok((t.before, t.after))
         })
         .collect()
 }
@@ -890,7 +879,7 @@ pub fn bias(spec: &Specimen, s: &Settings) -> Result<String, Error> {
                             &st,
                             &mut rng,
                         );
-                        if let Ok((_, _)) = &r {
+                        if r.is_ok() {
                             rms.push(
                                 registration::icp::rms_at(
                                     surface,
