@@ -379,15 +379,13 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     // The arm as it really is (the realistic world's `[arm]`), drawn around where the session
     // will wait: the arm that digitizes (when the robot is the instrument) and cuts.
-    let arm_truth = match opts.world.arm.enabled {
-        true => {
-            let q0 = controller::app::session::waiting_joints(&theatre.bones[0].plan)
-                .map_err(|e| Error::Setup(e.to_string()))?;
-            let truth =
-                crate::realism::arm::true_arm(&theatre.arm, &opts.world.arm, &q0, opts.seed);
-            Some((truth, q0))
-        }
-        false => None,
+    let arm_truth = if opts.world.arm.enabled {
+        let q0 = controller::app::session::waiting_joints(&theatre.bones[0].plan)
+            .map_err(|e| Error::Setup(e.to_string()))?;
+        let truth = crate::realism::arm::true_arm(&theatre.arm, &opts.world.arm, &q0, opts.seed);
+        Some((truth, q0))
+    } else {
+        None
     };
 
     // 1–2: true poses and digitizing.
@@ -675,8 +673,6 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
     })
 }
 
-/// The surgery's digitizer, seeded `seed`: its instrument noise and the world's cartilage
-/// layer (the first registration's and every re-registration's points).
 /// The robot as the instrument: every point and landmark of `case` as the robot reads it
 /// ([`crate::realism::arm::robot_reading`]), the true arm `truth` touching it in the pose of
 /// `q0` (where the session waits), the nominal arm `nominal` reading it.
@@ -706,6 +702,8 @@ fn read_with_the_robot(
     Ok(())
 }
 
+/// The surgery's digitizer, seeded `seed`: its instrument noise and the world's cartilage
+/// layer (the first registration's and every re-registration's points).
 fn digitizer(opts: &SurgeryOptions, seed: u64) -> DigitizerConfig {
     DigitizerConfig {
         noise_95_m: opts.noise_mm * 1e-3,
