@@ -337,8 +337,8 @@ fn the_papers_trials_on_the_ct_model_err_as_the_papers_did() {
 fn the_papers_table_1_finds_the_flexion_error_only_where_the_model_is_not_the_bone() {
     // The paper's Table 1: the error is mostly a rotation about x (mediolateral: flexion),
     // "the lack of data in the posterior compartment". On the exact bone our protocol leaves
-    // arc minutes in no particular direction; on the CT model the model error, which the
-    // accessible surfaces cannot average out in flexion, makes x the largest.
+    // arc minutes; on the CT model the model error, which the accessible surfaces cannot
+    // average out in flexion, makes x the largest by far.
     use tka_lab::experiment::{Specimen, table1_errors};
     let femur = FemurExperiment::new("tka-table1");
     let ours = registration::Options::default();
