@@ -57,6 +57,14 @@ pub fn mean_sd(v: &[f64]) -> (f64, f64) {
     (mean, sd)
 }
 
+/// The root mean square of `v` (0 when empty).
+pub fn rms(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+}
+
 /// The `q` quantile (0 ≤ q ≤ 1) of `v`: the element at the rounded index `(n − 1)·q` of the
 /// sorted sample; NaN when `v` is empty.
 pub fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
@@ -76,6 +84,13 @@ pub fn median(v: Vec<f64>) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rms_is_the_root_of_the_mean_square() {
+        assert_eq!(rms(&[3.0, -4.0]), 12.5f64.sqrt());
+        assert_eq!(rms(&[-2.0]), 2.0);
+        assert_eq!(rms(&[]), 0.0);
+    }
 
     #[test]
     fn stats_of_a_known_sample() {

@@ -215,7 +215,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             100.0 * twice as f64 / n as f64
         );
         let rms = |axis: usize| {
-            (helical.iter().map(|h| h[axis] * h[axis]).sum::<f64>() / n as f64).sqrt()
+            registration::stats::rms(&helical.iter().map(|h| h[axis]).collect::<Vec<_>>())
         };
         println!(
             "{:6} the angle's components, RMS ° about x (flexion), y (varus–valgus), z (rotation): {:.3} {:.3} {:.3}",

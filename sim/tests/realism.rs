@@ -342,7 +342,6 @@ fn the_papers_table_1_finds_the_flexion_error_only_where_the_model_is_not_the_bo
     use tka_lab::experiment::{Specimen, table1_errors};
     let femur = FemurExperiment::new("tka-table1");
     let ours = registration::Options::default();
-    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
     let (mut exact, mut world_errors) = (Vec::new(), Vec::new());
     for seed in 1..=3 {
         let (truth, ct, _) = femur.models(seed);
@@ -361,10 +360,11 @@ fn the_papers_table_1_finds_the_flexion_error_only_where_the_model_is_not_the_bo
         }
     }
     let component = |e: &[registration::evaluate::ErrorTransform], axis: usize| {
-        rms(&e
-            .iter()
-            .map(|t| t.helical[axis].to_degrees())
-            .collect::<Vec<_>>())
+        registration::stats::rms(
+            &e.iter()
+                .map(|t| t.helical[axis].to_degrees())
+                .collect::<Vec<_>>(),
+        )
     };
     let (wx, wy, wz) = (
         component(&world_errors, 0),
@@ -419,7 +419,7 @@ fn the_robot_reads_its_own_error_so_a_cut_in_the_same_pose_lands_on_the_point() 
         );
     }
     // What it reads is off by the arm's kinematic error (0.3 mm RMS over the workspace).
-    let rms = (misread.iter().map(|m| m * m).sum::<f64>() / misread.len() as f64).sqrt();
+    let rms = registration::stats::rms(&misread);
     assert!((0.05e-3..1.0e-3).contains(&rms), "{rms}");
     // An arm that is its model reads the point itself.
     let exact = sim::arm::ArmTruth {

@@ -32,6 +32,7 @@ use registration::evaluate::{ErrorTransform, error_transform};
 use registration::geometry::centroid;
 use registration::io::Model;
 use registration::protocol::{Init, Options, Registration, register};
+use registration::stats::{mean_sd, rms};
 use registration::surface::Surface;
 use registration::wire::Bone;
 use std::fmt::Write;
@@ -119,7 +120,7 @@ impl Specimen {
             model: lattice,
             mesh,
             reference: centroid(&accessible),
-            fiducials: spread_points(&accessible, FIDUCIALS),
+            fiducials: registration::restarts::spread_subset(&accessible, FIDUCIALS),
             label: label.to_string(),
         })
     }
@@ -158,29 +159,6 @@ fn triangle_regions(tris: &[[u32; 3]], regions: &[u8]) -> Vec<u8> {
             }
         })
         .collect()
-}
-
-/// `k` of `points` spread as far apart as they go (farthest-point sampling from the point
-/// farthest from their centroid): deterministic.
-fn spread_points(points: &[Point3<f64>], k: usize) -> Vec<Point3<f64>> {
-    let c = centroid(points);
-    let far = |from: &dyn Fn(&Point3<f64>) -> f64| {
-        points
-            .iter()
-            .copied()
-            .max_by(|a, b| from(a).total_cmp(&from(b)))
-    };
-    let mut chosen: Vec<Point3<f64>> = far(&|p| (p - c).norm()).into_iter().collect();
-    while chosen.len() < k.min(points.len()) {
-        let next = far(&|p| {
-            chosen
-                .iter()
-                .map(|q| (p - q).norm())
-                .fold(f64::INFINITY, f64::min)
-        });
-        chosen.extend(next);
-    }
-    chosen
 }
 
 /// The paper's reference transformation (section 5): the fiducials located in the CT with
@@ -227,17 +205,6 @@ pub struct Cell {
     pub success: f64,
     /// Median protocol time, ms.
     pub median_ms: f64,
-}
-
-fn mean_sd(v: &[f64]) -> (f64, f64) {
-    let n = v.len().max(1) as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let var = if v.len() > 1 {
-        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)
-    } else {
-        0.0
-    };
-    (m, var.sqrt())
 }
 
 fn truth() -> Isometry3<f64> {
@@ -486,7 +453,7 @@ pub fn table1(spec: &Specimen, s: &Settings) -> Result<String, Error> {
         };
         let before: Vec<f64> = errors.iter().map(|(b, _)| pick(b)).collect();
         let after: Vec<f64> = errors.iter().map(|(_, a)| pick(a)).collect();
-        let rms = (after.iter().map(|v| v * v).sum::<f64>() / n.max(1) as f64).sqrt();
+        let rms = rms(&after);
         let (kind, show): (&str, &dyn Fn((f64, f64)) -> String) = if k < 3 {
             ("orientation", &|(m, sd)| {
                 format!("{} ± {}", signed_deg(m), deg_min(sd.to_degrees()))

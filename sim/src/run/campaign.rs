@@ -3,7 +3,7 @@
 //! the distribution of the registration and plane errors, with how well the registration's
 //! predicted target registration error matched the actual one.
 
-use registration::stats::median;
+use registration::stats::{median, rms};
 use serde::Serialize;
 
 use super::surgery::{SurgeryOptions, SurgeryReport, run_surgery};
@@ -189,10 +189,7 @@ pub fn summarise(reports: &[SurgeryReport], wall_s: f64) -> CampaignReport {
             registration.push(RegistrationStats {
                 bone: line.bone.clone(),
                 angle_deg: Stats::of(&pick(&|r| Some(r.angle_deg))),
-                helical_rms_deg: [0, 1, 2].map(|axis| {
-                    let v = pick(&|r| Some(r.helical_deg[axis]));
-                    (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
-                }),
+                helical_rms_deg: [0, 1, 2].map(|axis| rms(&pick(&|r| Some(r.helical_deg[axis])))),
                 translation_mm: Stats::of(&pick(&|r| Some(r.translation_mm))),
                 actual_tre_mm: Stats::of(&actual),
                 predicted_tre_mm: Stats::of(&predicted),

@@ -104,9 +104,7 @@ pub fn print(rows: &[BudgetRow]) {
     // Which way each bone errs where everything is on: the budget's "why".
     if let Some(all) = rows.iter().find(|r| r.source == "all") {
         for g in &all.detail.registration {
-            let axis = (0..3)
-                .max_by(|&a, &b| g.helical_rms_deg[a].total_cmp(&g.helical_rms_deg[b]))
-                .unwrap_or(0);
+            let axis = nalgebra::Vector3::from(g.helical_rms_deg).imax();
             println!(
                 "all: the {}'s registration errs most about {}: {:.2}° RMS",
                 g.bone, ROTATIONS[axis], g.helical_rms_deg[axis]
