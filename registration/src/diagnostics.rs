@@ -15,7 +15,7 @@
 //! data only; with one, also the model's correlated error (a systematic error such as matching
 //! to vertices still adds to it).
 
-use crate::surface::{Matching, Surface};
+use crate::surface::{Closest, Matching, Surface};
 use nalgebra::{Matrix3, Matrix6, Point3, Vector3, Vector6};
 
 /// Weakest-constraint figure under which the result carries a warning. Calibrated on the
@@ -126,14 +126,27 @@ pub fn analyse(
     matching: Matching,
     model_error: Option<&ModelError>,
 ) -> Diagnostics {
+    let matches: Vec<Closest> = data_in_model
+        .iter()
+        .map(|p| surface.closest(p, matching))
+        .collect();
+    analyse_matched(data_in_model, &matches, model_error)
+}
+
+/// [`analyse`] from the points' matches (`matches[i]` is `surface.closest(data_in_model[i],
+/// matching)`), when the caller has them already.
+pub fn analyse_matched(
+    data_in_model: &[Point3<f64>],
+    matches: &[Closest],
+    model_error: Option<&ModelError>,
+) -> Diagnostics {
     let n = data_in_model.len();
     let centre = crate::geometry::centroid(data_in_model);
     let length_scale = crate::geometry::rms_radius(data_in_model).max(1e-9);
     let mut h = Matrix6::<f64>::zeros();
     let mut rss = 0.0;
     let mut rows = Vec::with_capacity(n);
-    for p in data_in_model {
-        let c = surface.closest(p, matching);
+    for (p, c) in data_in_model.iter().zip(matches) {
         let nrm = c.normal;
         let a = (p - centre).cross(&nrm);
         let j = Vector6::new(a.x, a.y, a.z, nrm.x, nrm.y, nrm.z);

@@ -21,7 +21,7 @@ use crate::geometry::{centroid, principal_spreads, rotation_about, transform_dif
 use crate::icp::{IcpOptions, IcpOutcome, icp};
 use crate::landmarks::{Preregistration, preregister};
 use crate::restarts::{Minimum, Restarts, Schedule, explore};
-use crate::surface::Surface;
+use crate::surface::{Closest, Surface};
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -269,17 +269,33 @@ fn distances(surface: &Surface, data: &[Point3<f64>], t: &Isometry3<f64>) -> Vec
         .collect()
 }
 
-/// [`distances`] with their signs ([`Surface::signed_distance_to_surface`]): (unsigned, signed).
-fn signed_distances(
-    surface: &Surface,
-    data: &[Point3<f64>],
-    t: &Isometry3<f64>,
-) -> (Vec<f64>, Vec<f64>) {
-    let signed: Vec<f64> = data
-        .iter()
-        .map(|d| surface.signed_distance_to_surface(&(t * d)))
-        .collect();
-    (signed.iter().map(|d| d.abs()).collect(), signed)
+/// What the protocol asks of every point at one pose (see [`at_pose`]).
+struct AtPose {
+    /// The match by the protocol's matching ([`Surface::closest`]).
+    matches: Vec<Closest>,
+    /// The residual as the metric measures it ([`residuals`]).
+    residuals: Vec<f64>,
+    /// The signed distance to the surface ([`Surface::signed_distance_to_surface`]).
+    signed: Vec<f64>,
+}
+
+/// Each point's [`AtPose`] at `t`, from one search per point (on a mesh the exact search on the
+/// triangles is most of the protocol's cost: two passes at the same pose were one too many).
+fn at_pose(surface: &Surface, data: &[Point3<f64>], t: &Isometry3<f64>, opts: &Options) -> AtPose {
+    let mut at = AtPose {
+        matches: Vec::with_capacity(data.len()),
+        residuals: Vec::with_capacity(data.len()),
+        signed: Vec::with_capacity(data.len()),
+    };
+    for d in data {
+        let p = t * d;
+        let (c, signed) = surface.closest_and_signed_distance(&p, opts.icp.matching);
+        at.residuals
+            .push(crate::icp::residual(opts.icp.metric, &p, &c));
+        at.matches.push(c);
+        at.signed.push(signed);
+    }
+    at
 }
 
 /// Each point's residual at `t` as the metric measures it (see [`crate::icp::residual`]).
@@ -376,14 +392,16 @@ pub fn register(
             timing.restarts = t0.elapsed().as_secs_f64() - ex.first_icp_s;
             minima = ex.minima;
             search_score = ex.score;
-            let mut best = ex.best;
-            // The exploration's RMS is trimmed; report the plain one.
-            best.rms = crate::icp::rms_at(surface, data, &best.model_from_data, &opts.icp);
-            (best, ex.restarts, ex.iterations)
+            (ex.best, ex.restarts, ex.iterations)
         }
     };
     let before = best.model_from_data;
+    // The plain RMS there (the exploration's is trimmed) and the distances the outlier rule
+    // starts from, from one search per point.
+    let at = at_pose(surface, data, &before, opts);
+    best.rms = rms_of(&at.residuals, &all);
     let rms_before_outliers = best.rms;
+    let mut d: Vec<f64> = at.signed.iter().map(|x| x.abs()).collect();
 
     let t0 = Instant::now();
     // The schedule's outlier rounds match vertices, as its search did; its last run matches
@@ -396,7 +414,6 @@ pub fn register(
         },
     };
     let mut mask = all.clone();
-    let mut d = distances(surface, data, &best.model_from_data);
     let mut changed = false;
     for _ in 0..opts.outlier_rounds {
         let threshold = (opts.outlier_k * rms_of(&d, &mask)).max(opts.outlier_floor);
@@ -568,7 +585,8 @@ pub fn register(
         });
         timing.envelope = t0.elapsed().as_secs_f64();
     }
-    let (d, signed) = signed_distances(surface, data, &best.model_from_data);
+    let at = at_pose(surface, data, &best.model_from_data, opts);
+    let d: Vec<f64> = at.signed.iter().map(|x| x.abs()).collect();
 
     let outliers: Vec<usize> = mask
         .iter()
@@ -576,19 +594,17 @@ pub fn register(
         .filter(|(i, m)| !**m && lifted.binary_search(i).is_err())
         .map(|(i, _)| i)
         .collect();
-    let inliers_moved: Vec<Point3<f64>> = data
+    let (inliers_moved, inlier_matches): (Vec<Point3<f64>>, Vec<Closest>) = data
         .iter()
         .zip(&mask)
-        .filter(|(_, m)| **m)
-        .map(|(p, _)| best.model_from_data * p)
-        .collect();
+        .zip(&at.matches)
+        .filter(|((_, m), _)| **m)
+        .map(|((p, _), c)| (best.model_from_data * p, *c))
+        .unzip();
     let t0 = Instant::now();
-    let diagnostics = diagnostics::analyse(
-        surface,
-        &inliers_moved,
-        opts.icp.matching,
-        opts.model_error.as_ref(),
-    );
+    // The matches at the answer, found once for the residuals and distances above.
+    let diagnostics =
+        diagnostics::analyse_matched(&inliers_moved, &inlier_matches, opts.model_error.as_ref());
     timing.diagnostics = t0.elapsed().as_secs_f64();
     warnings.extend(diagnostics.warnings());
     if outliers.len() * 5 > data.len() {
@@ -598,11 +614,8 @@ pub fn register(
             data.len()
         ));
     }
-    let rms = rms_of(
-        &residuals(surface, data, &best.model_from_data, opts),
-        &mask,
-    );
-    let signed_distances = signed;
+    let rms = rms_of(&at.residuals, &mask);
+    let signed_distances = at.signed;
     timing.total = t_start.elapsed().as_secs_f64();
     Ok(Registration {
         model_from_data: best.model_from_data,

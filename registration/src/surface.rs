@@ -330,12 +330,19 @@ impl Surface {
     #[inline]
     pub fn closest_on_triangles_within(&self, q: &Point3<f64>, far: f64) -> Closest {
         let v = self.closest_vertex(q);
-        let Some(mesh) = &self.mesh else {
-            return v;
-        };
         if v.distance > far {
             return v;
         }
+        self.refine_on_triangles(q, v)
+    }
+
+    /// The exact closest point on the triangles, from `v`, the nearest vertex to `q` (`v`
+    /// itself without a mesh).
+    #[inline]
+    fn refine_on_triangles(&self, q: &Point3<f64>, v: Closest) -> Closest {
+        let Some(mesh) = &self.mesh else {
+            return v;
+        };
         let mut best = v;
         let lo = mesh.offsets[v.vertex as usize] as usize;
         let hi = mesh.offsets[v.vertex as usize + 1] as usize;
@@ -349,6 +356,33 @@ impl Surface {
             |b, t| mesh.consider(&self.points, t, q, b),
         );
         best
+    }
+
+    /// [`Surface::closest`] and [`Surface::signed_distance_to_surface`] of one query, from one
+    /// search (what the protocol asks of every point at the same pose: its residual and its
+    /// distance).
+    pub fn closest_and_signed_distance(
+        &self,
+        q: &Point3<f64>,
+        matching: Matching,
+    ) -> (Closest, f64) {
+        let v = self.closest_vertex(q);
+        let Some(mesh) = &self.mesh else {
+            return (v, self.signed_point_set_distance(q, &v));
+        };
+        let exact = self.refine_on_triangles(q, v);
+        let side = (q - exact.point).dot(&exact.normal);
+        let signed = if side < 0.0 {
+            -exact.distance
+        } else {
+            exact.distance
+        };
+        let matched = match matching {
+            Matching::Vertices => v,
+            Matching::Triangles if v.distance > FAR_TRIANGLES * mesh.max_radius => v,
+            Matching::Triangles => exact,
+        };
+        (matched, signed)
     }
 
     /// Closest point by the chosen matching, as ICP uses it: triangle matching is exact within
@@ -387,14 +421,19 @@ impl Surface {
             let side = (q - c.point).dot(&c.normal);
             if side < 0.0 { -c.distance } else { c.distance }
         } else {
-            let c = self.closest_vertex(q);
-            let v = q - c.point;
-            let along = v.dot(&c.normal);
-            let across = (v - c.normal * along).norm();
-            let excess = (across - POINT_SET_REACH_SPACINGS * self.spacing).max(0.0);
-            let d = (along * along + excess * excess).sqrt();
-            if along < 0.0 { -d } else { d }
+            self.signed_point_set_distance(q, &self.closest_vertex(q))
         }
+    }
+
+    /// The point-set distance of [`Surface::signed_distance_to_surface`] from `c`, the nearest
+    /// vertex to `q`.
+    fn signed_point_set_distance(&self, q: &Point3<f64>, c: &Closest) -> f64 {
+        let v = q - c.point;
+        let along = v.dot(&c.normal);
+        let across = (v - c.normal * along).norm();
+        let excess = (across - POINT_SET_REACH_SPACINGS * self.spacing).max(0.0);
+        let d = (along * along + excess * excess).sqrt();
+        if along < 0.0 { -d } else { d }
     }
 
     fn median_spacing(&self) -> f64 {
@@ -694,6 +733,36 @@ mod tests {
                 .fold(f64::INFINITY, f64::min);
             let fast = s.closest_on_triangles(&q).distance;
             assert!((brute - fast).abs() < 1e-12, "{brute} vs {fast}");
+        }
+    }
+
+    #[test]
+    fn one_search_gives_the_match_and_the_distance_the_two_queries_give() {
+        use rand::{RngExt, SeedableRng};
+        let mut m = grid(15, 0.002);
+        for p in &mut m.points {
+            p.z = 0.003 * (p.x * 900.0).sin() * (p.y * 700.0).cos();
+        }
+        let mesh = Surface::new(&m).unwrap();
+        m.triangles = None;
+        let points = Surface::new(&m).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        // Near the surface, and far enough that triangle matching takes the nearest vertex.
+        let far = FAR_TRIANGLES * mesh.mesh.as_ref().unwrap().max_radius;
+        for k in 0..400 {
+            let reach = if k % 2 == 0 { 0.002 } else { 3.0 * far };
+            let q = Point3::new(
+                rng.random_range(-0.002..0.03),
+                rng.random_range(-0.002..0.03),
+                rng.random_range(-reach..reach),
+            );
+            for s in [&mesh, &points] {
+                for matching in [Matching::Vertices, Matching::Triangles] {
+                    let (c, signed) = s.closest_and_signed_distance(&q, matching);
+                    assert_eq!(c, s.closest(&q, matching), "{q} {matching:?}");
+                    assert_eq!(signed, s.signed_distance_to_surface(&q), "{q} {matching:?}");
+                }
+            }
         }
     }
 
