@@ -197,16 +197,23 @@ pub fn analyse_matched(
         None => hi * (sigma * sigma),
         Some(m) => {
             let white = (sigma * sigma - m.rms * m.rms).max(0.0);
-            let mut jkj = Matrix6::<f64>::zeros();
+            // Jᵀ K J = Σᵢ Jᵢ (Σⱼ kᵢⱼ Jⱼ)ᵀ: the inner sums first (a 6-vector per point, each
+            // pair once for both ends), one outer product per point — not one per pair.
             let two_l2 = 2.0 * m.correlation * m.correlation;
+            let mut kj: Vec<Vector6<f64>> = rows.iter().map(|j| j * (m.rms * m.rms)).collect();
             for (i, (ji, pi)) in rows.iter().zip(data_in_model).enumerate() {
-                jkj += ji * ji.transpose() * (m.rms * m.rms);
-                for (jj, pj) in rows[i + 1..].iter().zip(&data_in_model[i + 1..]) {
-                    let k = m.rms * m.rms * (-(pi - pj).norm_squared() / two_l2).exp();
-                    let cross = ji * jj.transpose() * k;
-                    jkj += cross + cross.transpose();
+                for (k, (jj, pj)) in rows.iter().zip(data_in_model).enumerate().skip(i + 1) {
+                    let kij = m.rms * m.rms * (-(pi - pj).norm_squared() / two_l2).exp();
+                    kj[i] += jj * kij;
+                    kj[k] += ji * kij;
                 }
             }
+            let mut jkj = Matrix6::<f64>::zeros();
+            for (ji, v) in rows.iter().zip(&kj) {
+                jkj += ji * v.transpose();
+            }
+            // Symmetric in exact arithmetic; made so in floating point.
+            let jkj = (jkj + jkj.transpose()) * 0.5;
             hi * white + hi * jkj * hi
         }
     });
