@@ -360,6 +360,62 @@ mod tests {
     }
 
     #[test]
+    fn the_model_errors_covariance_is_the_pairwise_sum_it_stands_for() {
+        // A bumpy sheet (every direction constrained by the curvature), points on and near it.
+        let mut m = plane_grid();
+        for p in &mut m.points {
+            p.z = 0.004 * (p.x * 250.0).sin() * (p.y * 180.0).cos();
+        }
+        let s = Surface::new(&m).unwrap();
+        let data: Vec<_> = (0..60)
+            .map(|k| {
+                let (x, y) = (
+                    0.002 + (k % 8) as f64 * 0.0033,
+                    0.002 + (k / 8) as f64 * 0.0035,
+                );
+                let z = 0.004 * (x * 250.0).sin() * (y * 180.0).cos();
+                Point3::new(x, y, z + 0.0002 * ((k % 5) as f64 - 2.0))
+            })
+            .collect();
+        let me = ModelError {
+            rms: 0.4e-3,
+            correlation: 5e-3,
+        };
+        let d = analyse(&s, &data, Matching::Triangles, Some(&me));
+        let cov = d.covariance.expect("constrained");
+        // The definition, term by term: H⁻¹ (σ̂² − s²) + H⁻¹ (Σᵢⱼ kᵢⱼ JᵢJⱼᵀ) H⁻¹.
+        let centre = crate::geometry::centroid(&data);
+        let rows: Vec<Vector6<f64>> = data
+            .iter()
+            .map(|p| {
+                let n = s.closest(p, Matching::Triangles).normal;
+                let a = (p - centre).cross(&n);
+                Vector6::new(a.x, a.y, a.z, n.x, n.y, n.z)
+            })
+            .collect();
+        let h: Matrix6<f64> = rows.iter().map(|j| j * j.transpose()).sum();
+        let mut jkj = Matrix6::<f64>::zeros();
+        for (ji, pi) in rows.iter().zip(&data) {
+            for (jj, pj) in rows.iter().zip(&data) {
+                let k = me.rms
+                    * me.rms
+                    * (-(pi - pj).norm_squared() / (2.0 * me.correlation * me.correlation)).exp();
+                jkj += ji * jj.transpose() * k;
+            }
+        }
+        let hi = h.try_inverse().unwrap();
+        let white = (d.sigma * d.sigma - me.rms * me.rms).max(0.0);
+        let expected = hi * white + hi * jkj * hi;
+        let scale = expected.abs().max();
+        assert!(
+            (cov - expected).abs().max() < 1e-9 * scale,
+            "{cov} vs {expected}"
+        );
+        // And the correlated term matters here: it is not the white covariance alone.
+        assert!((cov - hi * white).abs().max() > 1e-3 * scale);
+    }
+
+    #[test]
     fn predicted_tre_grows_away_from_the_centre() {
         let mut cov = Matrix6::<f64>::zeros();
         cov[(0, 0)] = 1e-6; // rotation about x, (1 mrad)²
