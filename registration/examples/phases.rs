@@ -4,7 +4,7 @@
 //! (`cargo bench -p registration --bench files`) is the measurement of record; this is the
 //! profile behind it.
 //!
-//! `cargo run --profile ci -p registration --example phases [RUNS]`
+//! `cargo run --release -p registration --example phases [RUNS]`
 
 // An example may unwrap: a failure here is a broken example, not input from outside.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
