@@ -189,6 +189,21 @@ fn the_realistic_world_costs_accuracy_and_the_thread_count_changes_nothing() {
             && real.actual_tre_truth_mm < 3.0,
         "{real:?}"
     );
+    // Which way the registration errs (`helical_rms_deg` of campaign.json and budget.json): per
+    // axis, the RMS over the runs of each run's helical component; and a run's components are
+    // its angle.
+    let summary = sim::run::campaign::summarise(&one, 1.0);
+    for axis in 0..3 {
+        let c = [exact.helical_deg[axis], real.helical_deg[axis]];
+        let want = ((c[0] * c[0] + c[1] * c[1]) / 2.0).sqrt();
+        let got = summary.registration[0].helical_rms_deg[axis];
+        assert!((got - want).abs() < 1e-12, "axis {axis}: {got} vs {want}");
+    }
+    for r in [exact, real] {
+        let h = nalgebra::Vector3::from(r.helical_deg);
+        assert!((h.norm() - r.angle_deg).abs() < 1e-9, "{r:?}");
+    }
+    assert!(real.helical_deg.iter().any(|c| c.abs() > 0.01), "{real:?}");
     let _ = std::fs::remove_dir_all(&out);
 }
 
