@@ -102,6 +102,42 @@ pub fn robot_reading(
     Some(Point3::from(nominal.fk(&q).translation.vector))
 }
 
+/// The robot as the digitizing instrument: the true arm `truth` touching points in the pose of
+/// `q_ref` (where the session waits), the nominal model `nominal` reading them
+/// ([`robot_reading`]). The first registration's points and landmarks and every
+/// re-registration's points go through it when the world's digitizer is the robot.
+#[derive(Debug, Clone, Copy)]
+pub struct RobotReader {
+    /// The arm as it is.
+    pub truth: ArmTruth,
+    /// The arm as the controller models it.
+    pub nominal: Puma560,
+    /// The pose whose orientation the probe keeps.
+    pub q_ref: Joints,
+}
+
+impl RobotReader {
+    /// What the robot reads at `p_robot`; the error names a point it cannot reach.
+    pub fn read(&self, p_robot: &Point3<f64>) -> Result<Point3<f64>, String> {
+        robot_reading(&self.truth, &self.nominal, &self.q_ref, p_robot).ok_or_else(|| {
+            format!(
+                "the robot cannot reach the point ({:.1}, {:.1}, {:.1}) mm to touch it",
+                p_robot.x * 1e3,
+                p_robot.y * 1e3,
+                p_robot.z * 1e3
+            )
+        })
+    }
+
+    /// Every point of `points` as the robot reads it.
+    pub fn read_all(&self, points: &mut [Point3<f64>]) -> Result<(), String> {
+        for p in points {
+            *p = self.read(p)?;
+        }
+        Ok(())
+    }
+}
+
 /// Joints near `q` at which `kin` puts its tool at `target`: Newton steps on the geometric
 /// Jacobian (`[v; ω]`, robot frame), to a nanometre; `None` if they do not get there.
 fn reach(kin: &Puma560, target: &Isometry3<f64>, mut q: Joints) -> Option<Joints> {

@@ -187,6 +187,8 @@ enum State {
 pub struct Recovery {
     bones: Vec<RecoveryBone>,
     digitizer: DigitizerConfig,
+    /// The robot as the instrument, when it is (else the digitizer's points as they are).
+    reader: Option<crate::realism::arm::RobotReader>,
     points: usize,
     state: State,
     last_press: u64,
@@ -200,11 +202,36 @@ impl Recovery {
         Recovery {
             bones,
             digitizer,
+            reader: None,
             points: REREGISTRATION_POINTS,
             state: State::Watching,
             last_press: 0,
             reports: Vec::new(),
         }
+    }
+
+    /// Re-digitizes with the robot as the instrument when `reader` is given: every point as
+    /// the robot reads it through its own kinematic error, as the first registration's were.
+    pub fn reading_with(mut self, reader: Option<crate::realism::arm::RobotReader>) -> Self {
+        self.reader = reader;
+        self
+    }
+
+    /// The re-registration's points for bone `bone` at `robot_from_ct`: as many as the
+    /// recovery takes, on bone the plan keeps ([`RecoveryBone::digitize`]), as the instrument
+    /// reads them.
+    fn redigitize(
+        &self,
+        bone: usize,
+        robot_from_ct: &Isometry3<f64>,
+        cfg: &DigitizerConfig,
+    ) -> Result<Vec<Point3<f64>>, String> {
+        let b = self.bones.get(bone).ok_or("no such bone")?;
+        let mut points = b.digitize(robot_from_ct, self.points, cfg)?;
+        if let Some(reader) = &self.reader {
+            reader.read_all(&mut points)?;
+        }
+        Ok(points)
     }
 
     /// A new registration is on its way (a run over processes paces its simulated time to the
@@ -298,7 +325,7 @@ impl Recovery {
                     ..self.digitizer.clone()
                 };
                 let old = ctl.intake().in_use(b.bone).map(|u| (u.id, u.robot_from_ct));
-                let points = b.digitize(&now_pose, self.points, &cfg);
+                let points = self.redigitize(bone, &now_pose, &cfg);
                 let bone_name = b.bone;
                 let outcome = match (points, old) {
                     (Err(e), _) => Err(format!("digitizing: {e}")),
@@ -493,5 +520,59 @@ impl InProcess {
             .map_err(|_| "the loop's inbox of planned bones is full".to_string())?;
         regs.publish(req.bone, msg);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bone::Anatomy;
+    use crate::realism::arm::{RobotReader, true_arm};
+    use nalgebra::Translation3;
+
+    #[test]
+    fn with_the_robot_as_the_instrument_the_re_registrations_points_are_what_it_reads() {
+        let nominal = Puma560::corke().with_tool(Isometry3::translation(0.0, 0.0, 0.15));
+        let q = [0.1, 0.8, -2.6, 0.2, 0.7, 0.1];
+        let reader = RobotReader {
+            truth: true_arm(
+                &nominal,
+                &crate::realism::WorldErrors::realistic().arm,
+                &q,
+                3,
+            ),
+            nominal,
+            q_ref: q,
+        };
+        let bone = RecoveryBone {
+            bone: Bone::Tibia,
+            index: 0,
+            shape: Anatomy::adult(Bone::Tibia),
+            planes: Vec::new(),
+            targets_ct: Vec::new(),
+            true_pose: Isometry3::identity(),
+        };
+        // The bone where the arm reaches it, in the pose the reader keeps.
+        let at = Isometry3::from_parts(
+            Translation3::from(nominal.fk(&q).translation.vector),
+            nalgebra::UnitQuaternion::identity(),
+        );
+        let cfg = DigitizerConfig {
+            seed: 9,
+            ..DigitizerConfig::default()
+        };
+        let faro = Recovery::new(vec![bone.clone()], cfg.clone());
+        let robot = Recovery::new(vec![bone], cfg.clone()).reading_with(Some(reader));
+        let by_faro = faro.redigitize(0, &at, &cfg).unwrap();
+        let by_robot = robot.redigitize(0, &at, &cfg).unwrap();
+        assert_eq!(by_faro.len(), REREGISTRATION_POINTS);
+        let mut misread = Vec::new();
+        for (f, r) in by_faro.iter().zip(&by_robot) {
+            assert_eq!(*r, reader.read(f).unwrap());
+            misread.push((r - f).norm());
+        }
+        // Off by the arm's kinematic error there (tenths of a millimetre), not by nothing.
+        let rms = registration::stats::rms(&misread);
+        assert!((0.02e-3..1.0e-3).contains(&rms), "{rms}");
     }
 }

@@ -387,6 +387,15 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
     } else {
         None
     };
+    // The robot reads what it touches through its own error (only when the arm has one).
+    let robot_reader = arm_truth
+        .as_ref()
+        .filter(|_| opts.world.digitizer.instrument == Instrument::Robot)
+        .map(|(truth, q0)| crate::realism::arm::RobotReader {
+            truth: *truth,
+            nominal: theatre.arm,
+            q_ref: *q0,
+        });
 
     // 1–2: true poses and digitizing.
     let mut true_poses = Vec::new();
@@ -410,10 +419,8 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
         let mut case = Digitizer::new(&tb.shape)
             .digitize(&pose, &cfg)
             .map_err(|e| Error::Setup(format!("digitizing the {}: {e}", tb.bone().name())))?;
-        if opts.world.digitizer.instrument == Instrument::Robot
-            && let Some((truth, q0)) = &arm_truth
-        {
-            read_with_the_robot(&mut case, truth, &theatre.arm, q0)
+        if let Some(reader) = &robot_reader {
+            read_with_the_robot(&mut case, reader)
                 .map_err(|e| Error::Setup(format!("digitizing the {}: {e}", tb.bone().name())))?;
         }
         write_case(&dir, &case, &cfg).map_err(|e| Error::Setup(e.to_string()))?;
@@ -499,7 +506,8 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
             Recovery::new(
                 bones,
                 digitizer(opts, opts.seed.wrapping_mul(31).wrapping_add(0x5e)),
-            ),
+            )
+            .reading_with(robot_reader),
             Reregistrars {
                 last: specs.iter().map(RegistrarSpec::result).collect(),
                 specs,
@@ -673,31 +681,14 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
     })
 }
 
-/// The robot as the instrument: every point and landmark of `case` as the robot reads it
-/// ([`crate::realism::arm::robot_reading`]), the true arm `truth` touching it in the pose of
-/// `q0` (where the session waits), the nominal arm `nominal` reading it.
+/// The robot as the instrument: every point and landmark of `case` as `reader` reads it.
 fn read_with_the_robot(
     case: &mut crate::digitizer::DigitizedCase,
-    truth: &crate::arm::ArmTruth,
-    nominal: &controller::kinematics::Puma560,
-    q0: &safety::Joints,
+    reader: &crate::realism::arm::RobotReader,
 ) -> Result<(), String> {
-    let read = |p: &mut Point3<f64>| {
-        *p = crate::realism::arm::robot_reading(truth, nominal, q0, p).ok_or_else(|| {
-            format!(
-                "the robot cannot reach the point ({:.1}, {:.1}, {:.1}) mm to touch it",
-                p.x * 1e3,
-                p.y * 1e3,
-                p.z * 1e3
-            )
-        })?;
-        Ok::<(), String>(())
-    };
-    for p in &mut case.points_robot_m {
-        read(p)?;
-    }
+    reader.read_all(&mut case.points_robot_m)?;
     for l in &mut case.landmarks {
-        read(&mut l.data_robot_m)?;
+        l.data_robot_m = reader.read(&l.data_robot_m)?;
     }
     Ok(())
 }
