@@ -707,14 +707,19 @@ mod tests {
         assert!(v.distance > t.distance + 1e-4);
     }
 
-    #[test]
-    fn mesh_matching_agrees_with_brute_force() {
-        use rand::{RngExt, SeedableRng};
-        // A bumpy height field: triangles of varied shape and orientation.
+    /// A bumpy height field over [`grid`]: triangles of varied shape and orientation.
+    fn bumpy() -> Model {
         let mut m = grid(15, 0.002);
         for p in &mut m.points {
             p.z = 0.003 * (p.x * 900.0).sin() * (p.y * 700.0).cos();
         }
+        m
+    }
+
+    #[test]
+    fn mesh_matching_agrees_with_brute_force() {
+        use rand::{RngExt, SeedableRng};
+        let m = bumpy();
         let s = Surface::new(&m).unwrap();
         let tris = m.triangles.clone().unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
@@ -739,10 +744,7 @@ mod tests {
     #[test]
     fn one_search_gives_the_match_and_the_distance_the_two_queries_give() {
         use rand::{RngExt, SeedableRng};
-        let mut m = grid(15, 0.002);
-        for p in &mut m.points {
-            p.z = 0.003 * (p.x * 900.0).sin() * (p.y * 700.0).cos();
-        }
+        let mut m = bumpy();
         let mesh = Surface::new(&m).unwrap();
         m.triangles = None;
         let points = Surface::new(&m).unwrap();
