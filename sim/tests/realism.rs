@@ -187,8 +187,6 @@ fn compliance_gives_way_along_the_cutting_force_by_j_c_jt_f() {
     assert_eq!(deflect(&arm, &q, &f, &[0.0; 6]), q);
 }
 
-/// The paper's Table 2 (femur, 144 points, 3 perturbations of 10°/10 mm here) under `options`:
-/// the mean orientation error after outlier elimination, degrees, from the markdown.
 /// What the paper's trials on the femur share: a scratch folder `NAME-PID`, the default-size
 /// femur and the realistic world.
 struct FemurExperiment {
@@ -265,6 +263,8 @@ fn paper_settings(
     }
 }
 
+/// The paper's Table 2 (femur, 144 points, 3 perturbations of 10°/10 mm here) under `options`:
+/// the mean orientation error after outlier elimination, degrees, from the markdown.
 fn table2_deg(
     spec: &tka_lab::experiment::Specimen,
     options: &registration::Options,
