@@ -136,6 +136,15 @@ impl RobotReader {
         }
         Ok(())
     }
+
+    /// Every point and landmark of a digitized case as the robot reads it.
+    pub fn read_case(&self, case: &mut crate::digitizer::DigitizedCase) -> Result<(), String> {
+        self.read_all(&mut case.points_robot_m)?;
+        for l in &mut case.landmarks {
+            l.data_robot_m = self.read(&l.data_robot_m)?;
+        }
+        Ok(())
+    }
 }
 
 /// Joints near `q` at which `kin` puts its tool at `target`: Newton steps on the geometric

@@ -420,7 +420,8 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
             .digitize(&pose, &cfg)
             .map_err(|e| Error::Setup(format!("digitizing the {}: {e}", tb.bone().name())))?;
         if let Some(reader) = &robot_reader {
-            read_with_the_robot(&mut case, reader)
+            reader
+                .read_case(&mut case)
                 .map_err(|e| Error::Setup(format!("digitizing the {}: {e}", tb.bone().name())))?;
         }
         write_case(&dir, &case, &cfg).map_err(|e| Error::Setup(e.to_string()))?;
@@ -679,18 +680,6 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
         digitizing_instrument: opts.world.digitizer.instrument,
         ct_model_error,
     })
-}
-
-/// The robot as the instrument: every point and landmark of `case` as `reader` reads it.
-fn read_with_the_robot(
-    case: &mut crate::digitizer::DigitizedCase,
-    reader: &crate::realism::arm::RobotReader,
-) -> Result<(), String> {
-    reader.read_all(&mut case.points_robot_m)?;
-    for l in &mut case.landmarks {
-        l.data_robot_m = reader.read(&l.data_robot_m)?;
-    }
-    Ok(())
 }
 
 /// The surgery's digitizer, seeded `seed`: its instrument noise and the world's cartilage
