@@ -204,6 +204,32 @@ fn the_realistic_world_costs_accuracy_and_the_thread_count_changes_nothing() {
         assert!((h.norm() - r.angle_deg).abs() < 1e-9, "{r:?}");
     }
     assert!(real.helical_deg.iter().any(|c| c.abs() > 0.01), "{real:?}");
+    // The robot as the instrument: the same digitization (same seeds), every point and
+    // landmark read through the arm's kinematic error (tenths of a millimetre), not the
+    // measuring arm's points as they are.
+    let mut robot = SurgeryOptions {
+        world: WorldErrors::realistic(),
+        out: out.join("robot"),
+        ..base.clone()
+    };
+    robot.world.digitizer.instrument = sim::realism::Instrument::Robot;
+    let by_robot = run_surgery(&robot).expect("the surgery runs");
+    assert_eq!(
+        by_robot.digitizing_instrument,
+        sim::realism::Instrument::Robot
+    );
+    for file in ["data.csv", "data_landmarks.csv"] {
+        let read = |run: &str| registration::read_points(&out.join(run).join("tibia").join(file));
+        let (faro, robot) = (read("real").unwrap(), read("robot").unwrap());
+        assert_eq!(faro.len(), robot.len());
+        let off: Vec<f64> = faro
+            .iter()
+            .zip(&robot)
+            .map(|(f, r)| (r - f).norm())
+            .collect();
+        let rms = registration::stats::rms(&off);
+        assert!((0.02e-3..1.0e-3).contains(&rms), "{file}: {rms}");
+    }
     let _ = std::fs::remove_dir_all(&out);
 }
 
