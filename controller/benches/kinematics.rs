@@ -30,6 +30,14 @@ fn kinematics(c: &mut Criterion) {
     c.bench_function("ik_nearest", |b| {
         b.iter(|| black_box(arm.ik_nearest(black_box(&t2), black_box(&q), &opts)))
     });
+    // As a planned path asks: its one configuration.
+    let pinned = IkOptions {
+        config: arm.ik_nearest(&t2, &q, &opts).ok().and_then(|r| r.config),
+        ..opts
+    };
+    c.bench_function("ik_nearest_one_configuration", |b| {
+        b.iter(|| black_box(arm.ik_nearest(black_box(&t2), black_box(&q), &pinned)))
+    });
 
     let plan = Plan::from_toml(common::TIBIA_PLAN, "tibia.toml").unwrap();
     let traj = plan_trajectory(

@@ -149,7 +149,19 @@ impl Puma560 {
     /// The analytic solution of one configuration, `None` when out of reach.
     pub fn ik(&self, robot_from_tool: &Isometry3<f64>, config: Config) -> Option<Joints> {
         let (r, p) = self.flange_target(robot_from_tool);
-        let sh = self.shoulder(&p, config.left())?;
+        self.ik_rp(&r, &p, config)
+    }
+
+    /// The solution of one configuration for a flange target: the same arithmetic as that
+    /// configuration's slot of [`Puma560::ik_all`], a quarter of its work.
+    #[inline]
+    pub(crate) fn ik_rp(
+        &self,
+        r: &Matrix3<f64>,
+        p: &Vector3<f64>,
+        config: Config,
+    ) -> Option<Joints> {
+        let sh = self.shoulder(p, config.left())?;
         let (arm, sc) = self.elbow(&sh, config.left(), config.up())?;
         let r36 = self.r03_sc(&sc).transpose() * r;
         let (n, f) = self.wrist(&arm, &r36);
@@ -173,7 +185,10 @@ impl Puma560 {
 
     /// `base_from_flange` of a tool target, as rotation and position.
     #[inline]
-    fn flange_target(&self, robot_from_tool: &Isometry3<f64>) -> (Matrix3<f64>, Vector3<f64>) {
+    pub(crate) fn flange_target(
+        &self,
+        robot_from_tool: &Isometry3<f64>,
+    ) -> (Matrix3<f64>, Vector3<f64>) {
         let t = self.base_from_robot * robot_from_tool * self.tool_from_flange;
         (
             *t.rotation.to_rotation_matrix().matrix(),

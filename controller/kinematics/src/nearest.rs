@@ -132,6 +132,18 @@ impl Puma560 {
         if !iso_finite(robot_from_tool) || !q_now_rad.iter().all(|q| q.is_finite()) {
             return Err(IkError::NonFinite);
         }
+        // A planned path keeps one configuration: solve that one alone. Where it has a
+        // solution inside the limits, it is the one the search below would pick (the only
+        // candidate); otherwise the search runs, to say why there is none.
+        if let Some(c) = opts.config {
+            let (r, p) = self.flange_target(robot_from_tool);
+            if let Some(w) = self
+                .ik_rp(&r, &p, c)
+                .and_then(|q| self.limits.wrap_near(&q, q_now_rad, opts.limit_margin_rad))
+            {
+                return self.setpoint_from(robot_from_tool, q_now_rad, opts, c, w);
+            }
+        }
         let sols = self.ik_all(robot_from_tool);
         let mut best: Option<(f64, Config, Joints)> = None;
         let mut in_config = false;
@@ -150,26 +162,11 @@ impl Puma560 {
                 best = Some((d, c, w));
             }
         }
-        let near_now = opts.dls_zone.closeness(&self.singularity(q_now_rad)) < 1.0;
         match best {
-            Some((_, c, q)) => {
-                let s = self.singularity(&q);
-                if opts.dls_zone.closeness(&s) >= 1.0 && !near_now {
-                    let (pe, oe) = self.pose_error(&q, robot_from_tool);
-                    return Ok(IkResult {
-                        q_rad: q,
-                        config: Some(c),
-                        method: IkMethod::Analytic,
-                        singularity: s,
-                        position_error_m: pe,
-                        orientation_error_rad: oe,
-                    });
-                }
-                // Reachable: the damped step is the setpoint whatever error it keeps; the
-                // following cycles close it.
-                self.dls(robot_from_tool, q_now_rad, opts, Some(c), false)
-            }
-            None if sols.count() == 0 && near_now => {
+            Some((_, c, q)) => self.setpoint_from(robot_from_tool, q_now_rad, opts, c, q),
+            None if sols.count() == 0
+                && opts.dls_zone.closeness(&self.singularity(q_now_rad)) < 1.0 =>
+            {
                 // Just beyond the reach boundary (elbow straight): accept a small error only.
                 self.dls(robot_from_tool, q_now_rad, opts, None, true)
             }
@@ -177,6 +174,34 @@ impl Puma560 {
             None if opts.config.is_some() && !in_config => Err(IkError::ConfigurationUnavailable),
             None => Err(IkError::OutsideLimits),
         }
+    }
+
+    /// The setpoint from the nearest analytic solution `q` (configuration `c`): `q` itself, or
+    /// near a singularity (at `q` or at `q_now`) the damped step.
+    fn setpoint_from(
+        &self,
+        robot_from_tool: &Isometry3<f64>,
+        q_now_rad: &Joints,
+        opts: &IkOptions,
+        c: Config,
+        q: Joints,
+    ) -> Result<IkResult, IkError> {
+        let near_now = opts.dls_zone.closeness(&self.singularity(q_now_rad)) < 1.0;
+        let s = self.singularity(&q);
+        if opts.dls_zone.closeness(&s) >= 1.0 && !near_now {
+            let (pe, oe) = self.pose_error(&q, robot_from_tool);
+            return Ok(IkResult {
+                q_rad: q,
+                config: Some(c),
+                method: IkMethod::Analytic,
+                singularity: s,
+                position_error_m: pe,
+                orientation_error_rad: oe,
+            });
+        }
+        // Reachable: the damped step is the setpoint whatever error it keeps; the following
+        // cycles close it.
+        self.dls(robot_from_tool, q_now_rad, opts, Some(c), false)
     }
 
     /// Damped least squares from `q_now`: `Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e`, with λ growing inside the
@@ -270,6 +295,60 @@ mod tests {
             .fold(0.0, f64::max);
         assert!(d < 0.01, "{d}");
         assert!(r.position_error_m < 1e-12);
+    }
+
+    #[test]
+    fn a_required_configuration_gets_what_the_search_over_all_eight_picks() {
+        let arm = arm();
+        // The search's own pick, written out: the configuration's slot of all eight, wrapped
+        // into the limits nearest the present joints.
+        let searched = |t: &Isometry3<f64>, q: &Joints, c: Config, margin: f64| {
+            let s = arm.ik_all(t).get(c)?;
+            arm.limits().wrap_near(&s, q, margin)
+        };
+        let mut checked = 0;
+        for i in 0..400 {
+            let f = i as f64;
+            let q = [
+                (0.37 * f).sin() * 2.0,
+                0.3 + 0.5 * (0.23 * f).cos(),
+                -2.2 + 0.6 * (0.41 * f).sin(),
+                (0.53 * f).cos() * 2.5,
+                0.6 + 0.7 * (0.29 * f).sin(),
+                (0.61 * f).sin() * 3.0,
+            ];
+            let t = arm.fk(&q) * Isometry3::translation(0.002 * (0.7 * f).sin(), 0.001, 0.0);
+            for c in Config::ALL {
+                let opts = IkOptions {
+                    config: Some(c),
+                    limit_margin_rad: 0.02,
+                    ..IkOptions::default()
+                };
+                let got = arm.ik_nearest(&t, &q, &opts);
+                let clear = |q: &Joints| opts.dls_zone.closeness(&arm.singularity(q)) >= 1.0;
+                match searched(&t, &q, c, opts.limit_margin_rad) {
+                    // Away from singularities: exactly that solution, analytic.
+                    Some(w) if clear(&w) && clear(&q) => {
+                        let r = got.unwrap();
+                        assert_eq!((r.method, r.config), (IkMethod::Analytic, Some(c)));
+                        assert_eq!(r.q_rad, w, "pose {i}, {c}");
+                        checked += 1;
+                    }
+                    // Near one the damped step takes over (its own tests are below).
+                    Some(_) => {}
+                    // None in this configuration: an error, or just beyond the reach (no
+                    // solution at all) the bounded damped step.
+                    None => assert!(
+                        got.is_err()
+                            || got
+                                .is_ok_and(|r| r.method == IkMethod::DampedLeastSquares
+                                    && r.config.is_none()),
+                        "pose {i}, {c}: {got:?}"
+                    ),
+                }
+            }
+        }
+        assert!(checked > 1000, "{checked}");
     }
 
     #[test]
