@@ -48,8 +48,8 @@ impl Gate {
         (self.dt_last_s, r)
     }
 
-    /// NaN/Inf in the request, the wrench, a present registration, or the cut constraint; and
-    /// a malformed constraint.
+    /// NaN/Inf in the request, the wrench or a present registration (the constraint's are
+    /// [`Gate::check_geometry`]'s).
     pub(super) fn check_finite(&self, input: &GateInput<'_>) -> ReasonSet {
         let mut r = ReasonSet::EMPTY;
         let setpoint_ok = input
@@ -63,24 +63,32 @@ impl Gate {
             input.registration.present && !input.registration.is_finite(),
             Reason::NonFiniteRegistration,
         );
-        if let Some(c) = input.context.constraint() {
-            if !c.is_finite() {
-                r.insert(Reason::NonFiniteConstraint);
-            } else {
-                r.insert_if(c.validity_problem().is_some(), Reason::ConstraintInvalid);
-            }
-        }
-        // A bone volume is a constraint too: in motion, a broken one stops.
-        if input.context.is_motion() {
-            for v in input.bone_volumes.iter().flatten() {
-                if !v.is_finite() {
-                    r.insert(Reason::NonFiniteConstraint);
-                } else {
-                    r.insert_if(v.validity_problem().is_some(), Reason::ConstraintInvalid);
-                }
-            }
-        }
         r
+    }
+
+    /// The cycle's geometric limits, each checked once: the cut constraint and the bone
+    /// volumes that are finite and well formed, and a condition for each that is not (a bone
+    /// volume is a constraint too: in motion, a broken one stops).
+    pub(super) fn check_geometry<'a>(&self, input: &GateInput<'a>) -> (Geometry<'a>, ReasonSet) {
+        let mut r = ReasonSet::EMPTY;
+        let cut = input.context.constraint().filter(|c| {
+            let fault = geometry_fault(c.is_finite(), || c.validity_problem());
+            if let Some(f) = fault {
+                r.insert(f);
+            }
+            fault.is_none()
+        });
+        let in_motion = input.context.is_motion();
+        let bones = input.bone_volumes.map(|b| {
+            b.filter(|v| {
+                let fault = geometry_fault(v.is_finite(), || v.validity_problem());
+                if let Some(f) = fault.filter(|_| in_motion) {
+                    r.insert(f);
+                }
+                fault.is_none()
+            })
+        });
+        (Geometry { cut, bones }, r)
     }
 
     /// The joint measurement: finite, fresh, inside the hard limits; initialises the gate from
@@ -389,6 +397,16 @@ pub(crate) fn is_rigid(m: &nalgebra::Matrix4<f64>, tol: f64) -> bool {
         .all(|e| e.abs() <= tol)
         && (row[3] - 1.0).abs() <= tol;
     ortho && det && last
+}
+
+/// What is wrong with a constraint or a bone volume, if anything. Its validity is asked of
+/// finite values only (what `validity_problem` assumes).
+fn geometry_fault(finite: bool, problem: impl FnOnce() -> Option<&'static str>) -> Option<Reason> {
+    if !finite {
+        Some(Reason::NonFiniteConstraint)
+    } else {
+        problem().map(|_| Reason::ConstraintInvalid)
+    }
 }
 
 #[cfg(test)]

@@ -153,15 +153,8 @@ impl Gate {
         let (dt, mut cond) = self.check_timing(input);
         cond = cond.union(self.check_finite(input));
         cond = cond.union(self.check_measurement(input, kin));
-        let geo = Geometry {
-            cut: input
-                .context
-                .constraint()
-                .filter(|c| c.is_finite() && c.validity_problem().is_none()),
-            bones: input
-                .bone_volumes
-                .map(|b| b.filter(|v| v.is_finite() && v.validity_problem().is_none())),
-        };
+        let (geo, cond_geo) = self.check_geometry(input);
+        cond = cond.union(cond_geo);
         cond = cond.union(self.check_measured_position(input, &geo));
         let (force, cond_f) = self.check_forces(input);
         cond = cond.union(cond_f);
