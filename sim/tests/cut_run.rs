@@ -86,7 +86,7 @@ fn the_burr_bends_and_the_fixation_gives_under_the_cutting_force_and_the_plane_s
     // The finishing layer's force across the plane pushes the bone away from the burr: material
     // left proud by the fixation's give. The burr approaches the plane along its normal, so
     // the force across the plane is along its axis and its bend moves it within the plane:
-    // no depth. Measured: 0.009 mm rigid; fixation +0.088 mm, burr −0.001 mm, both +0.092 mm
+    // no depth. Measured: 0.009 mm rigid; fixation +0.082 mm, burr −0.001 mm, both +0.088 mm
     // (0.44 N across the plane; at the realistic world's 0.01 mm/N, some 4 µm).
     assert!(
         (0.03..0.4).contains(&grown(&fixation)),

@@ -21,6 +21,11 @@ use super::motion::{CUTTING_RATE_M3_S, Fixation, MotionScript, MotionState, RAPI
 /// A slow or resting burr still catches up this often, so the removal rate falls to zero.
 const CARVE_AT_LEAST_NS: u64 = 10_000_000;
 
+/// A bone's motion under the burr that makes the grids and height maps catch up, m: the
+/// records' error from a bone moving to and fro between catch-ups stays under it. A
+/// fixation that gives by micrometres every step no longer sweeps every step.
+const BONE_SHIFT_M: f64 = 2e-6;
+
 /// The world shared by the simulated arm and force sensor.
 pub type SharedWorld = Rc<RefCell<World>>;
 
@@ -90,9 +95,13 @@ pub struct World {
     robot_from_tool: Option<Isometry3<f64>>,
     now_ns: u64,
     /// Where the last carve and the last height-map record ended (robot frame), while the
-    /// spindle runs.
+    /// spindle runs, and each bone's pose then: the next sweep starts there in each bone's
+    /// own frame ([`carried`]), so a bone that moved since (a slip, the fixation's give)
+    /// carries the start with it.
     carved_to: Option<Isometry3<f64>>,
     recorded_to: Option<Isometry3<f64>>,
+    carved_bones: Vec<Isometry3<f64>>,
+    recorded_bones: Vec<Isometry3<f64>>,
     velocity_robot_m_s: Vector3<f64>,
     removal_rate_m3_s: f64,
     rate_sample_m3_s: f64,
@@ -132,6 +141,8 @@ impl World {
             now_ns: 0,
             carved_to: None,
             recorded_to: None,
+            carved_bones: Vec::new(),
+            recorded_bones: Vec::new(),
             velocity_robot_m_s: Vector3::zeros(),
             removal_rate_m3_s: 0.0,
             rate_sample_m3_s: 0.0,
@@ -150,6 +161,9 @@ impl World {
     /// Adds a bone; returns its index.
     pub fn add_bone(&mut self, bone: VoxelBone) -> usize {
         self.bones.push(bone);
+        // Room for every bone's mark, so that the servo steps never allocate.
+        self.carved_bones.reserve(self.bones.len());
+        self.recorded_bones.reserve(self.bones.len());
         self.bones.len() - 1
     }
 
@@ -230,11 +244,11 @@ impl World {
         }
     }
 
-    /// Moves the bones to their scripted poses at `now_ns`; true when one moved. The triggers
-    /// see the world as the last step left it. Allocation-free.
-    fn move_bones(&mut self, now_ns: u64, dt_s: f64, burr: &Point3<f64>) -> bool {
+    /// Moves the bones to their scripted poses at `now_ns`. The triggers see the world as the
+    /// last step left it. Allocation-free.
+    fn move_bones(&mut self, now_ns: u64, dt_s: f64, burr: &Point3<f64>) {
         let Some(m) = self.motion.as_mut() else {
-            return false;
+            return;
         };
         let cutting = self.spinning && self.removal_rate_m3_s > CUTTING_RATE_M3_S;
         let rapid = !self.spindle_on && self.velocity_robot_m_s.norm() > RAPID_SPEED_M_S;
@@ -247,7 +261,6 @@ impl World {
             on_burr += f.contact_stiffness_n_per_m * c.penetration_m * c.normal_robot;
         }
         let reach = self.cutter.reach_m();
-        let mut moved = false;
         for (i, bone) in self.bones.iter_mut().enumerate() {
             let near = !bone.misses(burr, burr, reach);
             let force = if near { -on_burr } else { Vector3::zeros() };
@@ -261,10 +274,8 @@ impl World {
                 || pose.rotation.angle_to(&was.rotation) > 1e-9
             {
                 bone.set_robot_from_ct(pose);
-                moved = true;
             }
         }
-        moved
     }
 
     /// Wraps the world for the arm and the sensor to share.
@@ -340,19 +351,23 @@ impl World {
             return;
         }
         let cutter = self.cutter;
-        if let Some(a) = self.carved_to.replace(pose)
-            && a != pose
-        {
-            for bone in &mut self.bones {
-                self.removed_m3 += bone.carve_sweep(&a, &pose, &cutter, false).removed_m3;
+        if let Some(a) = self.carved_to.replace(pose) {
+            for (i, bone) in self.bones.iter_mut().enumerate() {
+                let a = carried(bone, self.carved_bones.get(i), &a);
+                if a != pose {
+                    self.removed_m3 += bone.carve_sweep(&a, &pose, &cutter, false).removed_m3;
+                }
             }
+            mark(&self.bones, &mut self.carved_bones);
         }
-        if let Some(a) = self.recorded_to.replace(pose)
-            && a != pose
-        {
-            for bone in &mut self.bones {
-                bone.record_sweep(&a, &pose, &cutter, false);
+        if let Some(a) = self.recorded_to.replace(pose) {
+            for (i, bone) in self.bones.iter_mut().enumerate() {
+                let a = carried(bone, self.recorded_bones.get(i), &a);
+                if a != pose {
+                    bone.record_sweep(&a, &pose, &cutter, false);
+                }
             }
+            mark(&self.bones, &mut self.recorded_bones);
         }
     }
 
@@ -452,9 +467,9 @@ impl World {
     /// every servo step.
     ///
     /// The voxel grids follow the burr every quarter voxel of travel (or 10 ms) and the height
-    /// maps every
-    /// `sqrt(8 r · 0.5 µm)` (0.11 mm for r = 3 mm), each catching up with an exact sweep from
-    /// where it last stopped: at cutting feeds that is every few control steps, and the
+    /// maps every `sqrt(8 r · 0.5 µm)` (0.11 mm for r = 3 mm), both also whenever a bone moved
+    /// [`BONE_SHIFT_M`] under it, each catching up with an exact sweep from where it last
+    /// stopped in each bone's frame: at cutting feeds that is every few control steps, and the
     /// records differ from a per-step sweep by under a micrometre. The removal rate the
     /// cutting force follows is the volume of each catch-up over the time it spans.
     pub fn move_tool(&mut self, now_ns: u64, robot_from_tool: &Isometry3<f64>) {
@@ -479,7 +494,7 @@ impl World {
             self.feed_robot = step.normalize();
         }
         // The bones move first: the burr meets them where they are now.
-        let moved = self.move_bones(now_ns, dt_s, &b);
+        self.move_bones(now_ns, dt_s, &b);
         let cutter = self.cutter;
         let pose_b = *robot_from_tool;
         self.contact = None;
@@ -502,19 +517,27 @@ impl World {
         };
         let mut removed = 0.0;
         let since_ns = now_ns.saturating_sub(self.carved_at_ns);
+        // A fresh sweep starts at the last step's pose where the bones are now.
+        let carved_bones = if fresh {
+            &[][..]
+        } else {
+            &self.carved_bones[..]
+        };
         if fresh
-            || moved
             || cutter.displacement_m(&from, &pose_b) >= 0.25 * voxel_m
+            || shift(&self.bones, carved_bones, &cutter, &from) >= BONE_SHIFT_M
             || since_ns >= CARVE_AT_LEAST_NS
         {
             let (mut voxels, mut sum) = (0u32, Vector3::zeros());
-            for bone in &mut self.bones {
+            for (i, bone) in self.bones.iter_mut().enumerate() {
+                let from = carried(bone, carved_bones.get(i), &from);
                 let cut = bone.carve_sweep(&from, &pose_b, &cutter, fresh);
                 removed += cut.removed_m3;
                 voxels += cut.voxels;
                 sum += cut.sum_robot;
             }
             self.carved_to = Some(pose_b);
+            mark(&self.bones, &mut self.carved_bones);
             self.removed_m3 += removed;
             if voxels > 0 {
                 let away = b.coords - sum / f64::from(voxels);
@@ -539,19 +562,21 @@ impl World {
                     bone.record_sweep(&prev, &pose_b, &cutter, true);
                 }
                 self.recorded_to = Some(pose_b);
+                mark(&self.bones, &mut self.recorded_bones);
             }
             // Before the next step would take the gap past the spacing, so that one ball
             // per record suffices.
             Some(p)
-                if moved
-                    || cutter.displacement_m(&p, &pose_b)
-                        + cutter.displacement_m(&prev, &pose_b)
-                        > max_gap =>
+                if cutter.displacement_m(&p, &pose_b) + cutter.displacement_m(&prev, &pose_b)
+                    > max_gap
+                    || shift(&self.bones, &self.recorded_bones, &cutter, &p) >= BONE_SHIFT_M =>
             {
-                for bone in &mut self.bones {
+                for (i, bone) in self.bones.iter_mut().enumerate() {
+                    let p = carried(bone, self.recorded_bones.get(i), &p);
                     bone.record_sweep(&p, &pose_b, &cutter, false);
                 }
                 self.recorded_to = Some(pose_b);
+                mark(&self.bones, &mut self.recorded_bones);
             }
             Some(_) => {}
         }
@@ -579,6 +604,41 @@ impl World {
             }
         }
     }
+}
+
+/// `pose`, taken when the bone stood at `then`, carried with the bone to where it stands now:
+/// the same pose in the bone's frame. Unchanged, bit for bit, for a bone that did not move or
+/// has no mark.
+fn carried(
+    bone: &VoxelBone,
+    then: Option<&Isometry3<f64>>,
+    pose: &Isometry3<f64>,
+) -> Isometry3<f64> {
+    match then {
+        Some(then) if then != bone.robot_from_ct() => bone.robot_from_ct() * then.inverse() * pose,
+        _ => *pose,
+    }
+}
+
+/// How far the bones moved under the cutter at `from` since they stood at `marks`: the
+/// largest displacement of that pose carried with a bone.
+fn shift(
+    bones: &[VoxelBone],
+    marks: &[Isometry3<f64>],
+    cutter: &Cutter,
+    from: &Isometry3<f64>,
+) -> f64 {
+    bones
+        .iter()
+        .enumerate()
+        .map(|(i, bone)| cutter.displacement_m(&carried(bone, marks.get(i), from), from))
+        .fold(0.0, f64::max)
+}
+
+/// Notes every bone's pose, where the last sweep ended (no allocation after the first).
+fn mark(bones: &[VoxelBone], into: &mut Vec<Isometry3<f64>>) {
+    into.clear();
+    into.extend(bones.iter().map(|b| *b.robot_from_ct()));
 }
 
 #[cfg(test)]
@@ -727,6 +787,39 @@ mod tests {
         let yielding = cut_slab(&mut w);
         assert!(yielding < 0.97 * still, "{still} → {yielding}");
         assert!(w.bone_displacement(0).translation.vector.z < -0.05e-3);
+    }
+
+    #[test]
+    fn what_cuts_is_the_burrs_path_relative_to_the_bone() {
+        // The burr 4 mm into the slab's top; after 10 ms, 10 mm of relative travel along y in
+        // one 1 ms step: the burr moves, or the slab slips under the still burr.
+        let z = 10.25e-3 - 1e-3;
+        let run = |w: &mut World, burr_y: &dyn Fn(u64) -> f64| {
+            for s in 0..40u64 {
+                w.move_tool(s * 1_000_000, &at(0.5, burr_y(s), z));
+            }
+            w.flush_records();
+            w.removed_m3()
+        };
+        let moving_burr = run(&mut slab_world(), &|s| if s > 10 { -10e-3 } else { 0.0 });
+        let mut w = slab_world();
+        w.set_bone_motion(
+            &MotionScript::parse(
+                "[[event]]\nkind = \"slip\"\nbone = \"slab\"\nat_s = 0.0105\n\
+                 translation_mm = [0, 10, 0]\nduration_ms = 0.5\n",
+            )
+            .unwrap(),
+        );
+        let slipping_bone = run(&mut w, &|_| 0.0);
+        assert!((w.bone_displacement(0).translation.vector.y - 10e-3).abs() < 1e-12);
+        // The same channel, not a ball at each end (a bone carved where the burr stands after
+        // the slip only: two balls apart, 2 × `ball`).
+        let ball = run(&mut slab_world(), &|_| 0.0);
+        assert!(moving_burr > 2.5 * ball, "{ball} → {moving_burr}");
+        assert!(
+            (slipping_bone - moving_burr).abs() < 0.02 * moving_burr,
+            "moving burr {moving_burr}, slipping bone {slipping_bone}"
+        );
     }
 
     #[test]
