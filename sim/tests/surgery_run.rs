@@ -132,6 +132,36 @@ fn a_short_surgery_meets_the_goal_end_to_end() {
 /// The realistic world through the whole surgery, against the exact one; and the campaign's
 /// worker pool: the same reports on one thread as on two.
 #[test]
+fn a_refused_registration_cuts_nothing_and_the_run_ends_without_idling_to_its_limit() {
+    let out = std::env::temp_dir().join(format!("tka-surgery-refused-{}", std::process::id()));
+    // 5 mm of digitizer noise: residuals far over the verdict's 1 mm.
+    let opts = SurgeryOptions {
+        noise_mm: 5.0,
+        ..tibia_surgery(out.clone())
+    };
+    let r = run_surgery(&opts).expect("the surgery runs");
+    let result: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("tibia/registration.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(result["valid"], false, "{result}");
+    // The controller refused it too: nothing moved, nothing was cut.
+    assert_eq!(r.controller.final_mode, controller::modes::Mode::Idle);
+    assert!(!r.passed);
+    assert_eq!(
+        r.planes[0].eval.uncut_fraction,
+        Some(1.0),
+        "{:?}",
+        r.planes[0]
+    );
+    assert_eq!(r.planes[0].eval.position_error_mm, None);
+    // The session ran its short limit, not the 6 h a job may take.
+    let limit = sim::run::surgery::REFUSED_RUN_S;
+    assert!((r.simulated_s - limit).abs() < 1.0, "{} s", r.simulated_s);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
 fn the_realistic_world_costs_accuracy_and_the_thread_count_changes_nothing() {
     use sim::realism::WorldErrors;
     use sim::run::campaign::run_seeds;

@@ -315,6 +315,19 @@ struct TreFields {
     max: Option<f64>,
 }
 
+/// How long a surgery whose registration was refused runs, simulated s: the controller's
+/// start-up, the registrations received and refused, the arm still.
+pub const REFUSED_RUN_S: f64 = 120.0;
+
+/// RESULT.json says `"valid": false`.
+fn marked_invalid(result: &Path) -> bool {
+    std::fs::read_to_string(result)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v.get("valid").and_then(serde_json::Value::as_bool))
+        == Some(false)
+}
+
 /// Scores a registration result against the truth.
 fn score(
     bone: Bone,
@@ -492,7 +505,17 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
         specs.push(spec);
     }
 
-    // 4: the controller, on the simulated arm, over iceoryx2.
+    // 4: the controller, on the simulated arm, over iceoryx2. A registration its process
+    // refused is never cut with (the controller refuses what is marked invalid) and nobody
+    // digitizes again in a simulated run: the session then only shows that nothing moves,
+    // instead of idling to the 6 h limit (40–50 s of wall time).
+    let refused = specs.iter().any(|s| marked_invalid(&s.result()));
+    if refused && opts.progress {
+        eprintln!(
+            "surgery: a registration was refused (its result says \"valid\": false): the run \
+             ends after {REFUSED_RUN_S} s simulated"
+        );
+    }
     let registrars = Arc::new(Mutex::new(registrars));
     let recovery = opts.hardware.bone_motion.as_ref().map(|_| {
         let bones = theatre
@@ -530,7 +553,7 @@ pub fn run_surgery(opts: &SurgeryOptions) -> Result<SurgeryReport, Error> {
         overwrite_log: true,
         log_every: opts.log_every.max(1),
         auto_start: true,
-        duration_s: Some(6.0 * 3600.0),
+        duration_s: Some(if refused { REFUSED_RUN_S } else { 6.0 * 3600.0 }),
         until_done: true,
         // With bone motion, a stop is recovered from (re-registration takes seconds).
         after_stop_s: Some(if recovery.is_some() { 600.0 } else { 1.0 }),
