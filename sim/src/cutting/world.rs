@@ -293,7 +293,9 @@ impl World {
         self.bones.iter().find(|b| b.name() == name)
     }
 
-    /// Mutable access to the bones (to re-place one, say).
+    /// Mutable access to the bones (to re-place one, say). A bone re-placed while the burr
+    /// spins has moved under it: the next sweep follows the burr's path in its frame from where
+    /// the last one ended.
     pub fn bones_mut(&mut self) -> &mut [VoxelBone] {
         &mut self.bones
     }
