@@ -765,18 +765,25 @@ mod tests {
         w.removed_m3()
     }
 
+    /// [`slab_world`] whose slab slips by `translation_mm` at `at_s`, over `duration_ms`.
+    fn slipping_slab(at_s: f64, translation_mm: [f64; 3], duration_ms: f64) -> World {
+        let [x, y, z] = translation_mm;
+        let mut w = slab_world();
+        w.set_bone_motion(
+            &MotionScript::parse(&format!(
+                "[[event]]\nkind = \"slip\"\nbone = \"slab\"\nat_s = {at_s:?}\n\
+                 translation_mm = [{x:?}, {y:?}, {z:?}]\nduration_ms = {duration_ms:?}\n"
+            ))
+            .unwrap(),
+        );
+        w
+    }
+
     #[test]
     fn the_burr_cuts_the_moved_bone() {
         let still = cut_slab(&mut slab_world());
         // Half way along, the slab slips 0.5 mm up into the burr.
-        let mut w = slab_world();
-        w.set_bone_motion(
-            &MotionScript::parse(
-                "[[event]]\nkind = \"slip\"\nbone = \"slab\"\nat_s = 1.0\n\
-                 translation_mm = [0, 0, 0.5]\nduration_ms = 2\n",
-            )
-            .unwrap(),
-        );
+        let mut w = slipping_slab(1.0, [0.0, 0.0, 0.5], 2.0);
         let slipped = cut_slab(&mut w);
         assert!((w.bone_displacement(0).translation.vector.z - 0.5e-3).abs() < 1e-12);
         assert_eq!(w.motion_events_started().len(), 1);
@@ -804,14 +811,7 @@ mod tests {
             w.removed_m3()
         };
         let moving_burr = run(&mut slab_world(), &|s| if s > 10 { -10e-3 } else { 0.0 });
-        let mut w = slab_world();
-        w.set_bone_motion(
-            &MotionScript::parse(
-                "[[event]]\nkind = \"slip\"\nbone = \"slab\"\nat_s = 0.0105\n\
-                 translation_mm = [0, 10, 0]\nduration_ms = 0.5\n",
-            )
-            .unwrap(),
-        );
+        let mut w = slipping_slab(0.0105, [0.0, 10.0, 0.0], 0.5);
         let slipping_bone = run(&mut w, &|_| 0.0);
         assert!((w.bone_displacement(0).translation.vector.y - 10e-3).abs() < 1e-12);
         // The same channel, not a ball at each end (a bone carved where the burr stands after
