@@ -297,6 +297,8 @@ struct ResultFields {
     outliers: Vec<usize>,
     #[serde(default)]
     diagnostics: DiagnosticsFields,
+    /// Whether `tka-register` let the result be used to cut.
+    valid: Option<bool>,
 }
 
 /// RESULT.json's `"diagnostics"` ([`registration::report::DiagnosticsReport`]), the part read.
@@ -323,9 +325,8 @@ pub const REFUSED_RUN_S: f64 = 120.0;
 fn marked_invalid(result: &Path) -> bool {
     std::fs::read_to_string(result)
         .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|v| v.get("valid").and_then(serde_json::Value::as_bool))
-        == Some(false)
+        .and_then(|t| serde_json::from_str::<ResultFields>(&t).ok())
+        .is_some_and(|v| v.valid == Some(false))
 }
 
 /// Scores a registration result against the truth.
