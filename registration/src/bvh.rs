@@ -30,11 +30,33 @@ pub struct Bvh {
     order: Vec<u32>,
 }
 
-fn bounds(boxes: &[([f64; 3], [f64; 3])], ids: &[u32]) -> ([f64; 3], [f64; 3]) {
+/// The bounding box of triangle `t`.
+#[inline]
+fn triangle_box(points: &[Point3<f64>], t: &[u32; 3]) -> ([f64; 3], [f64; 3]) {
+    let [a, b, c] = t.map(|i| points[i as usize]);
+    (
+        [
+            a.x.min(b.x).min(c.x),
+            a.y.min(b.y).min(c.y),
+            a.z.min(b.z).min(c.z),
+        ],
+        [
+            a.x.max(b.x).max(c.x),
+            a.y.max(b.y).max(c.y),
+            a.z.max(b.z).max(c.z),
+        ],
+    )
+}
+
+/// The box around `triangles` (the union of their boxes).
+fn bounds<'a>(
+    points: &[Point3<f64>],
+    triangles: impl Iterator<Item = &'a [u32; 3]>,
+) -> ([f64; 3], [f64; 3]) {
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
-    for &i in ids {
-        let (a, b) = boxes[i as usize];
+    for t in triangles {
+        let (a, b) = triangle_box(points, t);
         for k in 0..3 {
             lo[k] = lo[k].min(a[k]);
             hi[k] = hi[k].max(b[k]);
@@ -45,35 +67,32 @@ fn bounds(boxes: &[([f64; 3], [f64; 3])], ids: &[u32]) -> ([f64; 3], [f64; 3]) {
 
 impl Bvh {
     /// Builds the hierarchy over `triangles` (vertex indices into `points`).
+    ///
+    /// The build touches little memory: on this VM a fresh page costs ~3.5 µs to fault in, so
+    /// the arrays a build allocates weigh as much as its arithmetic (docs/registration.md,
+    /// *Speed*). Each triangle's centroid travels beside its index through the median
+    /// selections (no gather through the indices, no per-node copy), and the boxes are taken
+    /// from the corners when the topology is done (no array of per-triangle boxes).
     pub fn new(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> Bvh {
-        let mut boxes = Vec::with_capacity(triangles.len());
-        let mut centroids = Vec::with_capacity(triangles.len());
-        for t in triangles {
-            let [a, b, c] = t.map(|i| points[i as usize]);
-            let lo = [
-                a.x.min(b.x).min(c.x),
-                a.y.min(b.y).min(c.y),
-                a.z.min(b.z).min(c.z),
-            ];
-            let hi = [
-                a.x.max(b.x).max(c.x),
-                a.y.max(b.y).max(c.y),
-                a.z.max(b.z).max(c.z),
-            ];
-            boxes.push((lo, hi));
-            centroids.push([
-                (a.x + b.x + c.x) / 3.0,
-                (a.y + b.y + c.y) / 3.0,
-                (a.z + b.z + c.z) / 3.0,
-            ]);
-        }
-        let mut bvh = Bvh {
-            nodes: Vec::with_capacity(2 * triangles.len() / LEAF + 1),
-            order: (0..triangles.len() as u32).collect(),
-        };
+        let mut items: Vec<([f64; 3], u32)> = triangles
+            .iter()
+            .enumerate()
+            .map(|(i, t)| {
+                let [a, b, c] = t.map(|i| points[i as usize]);
+                (
+                    [
+                        (a.x + b.x + c.x) / 3.0,
+                        (a.y + b.y + c.y) / 3.0,
+                        (a.z + b.z + c.z) / 3.0,
+                    ],
+                    i as u32,
+                )
+            })
+            .collect();
+        let (lo, hi) = bounds(points, triangles.iter());
+        let mut nodes = Vec::with_capacity(2 * triangles.len() / LEAF + 1);
         let empty = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-        let (lo, hi) = bounds(&boxes, &bvh.order);
-        bvh.nodes.push(Node {
+        nodes.push(Node {
             lo,
             hi,
             start: 0,
@@ -82,7 +101,6 @@ impl Bvh {
         // Topology first, splitting at the median centroid along the longest side of the
         // parent's box (children are always pushed after their parent), boxes bottom-up after.
         let mut work = vec![(0usize, 0usize, triangles.len(), lo, hi)];
-        let mut keyed: Vec<(f64, u32)> = Vec::with_capacity(triangles.len());
         while let Some((node, start, end, lo, hi)) = work.pop() {
             if end - start <= LEAF {
                 continue;
@@ -90,19 +108,11 @@ impl Bvh {
             let axis = (0..3)
                 .max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b])))
                 .unwrap_or(0);
-            let ids = &mut bvh.order[start..end];
-            let mid = ids.len() / 2;
-            // The median by the axis's centroid coordinate, selected over (coordinate, id)
-            // pairs side by side rather than through the ids (a third of the build on a
-            // 22,000-triangle mesh); the same comparisons in the same order, so the same tree.
-            keyed.clear();
-            keyed.extend(ids.iter().map(|&i| (centroids[i as usize][axis], i)));
-            keyed.select_nth_unstable_by(mid, |a, b| a.0.total_cmp(&b.0));
-            for (id, k) in ids.iter_mut().zip(&keyed) {
-                *id = k.1;
-            }
-            let cut = keyed[mid].0;
-            let left = bvh.nodes.len();
+            let part = &mut items[start..end];
+            let mid = part.len() / 2;
+            part.select_nth_unstable_by(mid, |a, b| a.0[axis].total_cmp(&b.0[axis]));
+            let cut = part[mid].0[axis];
+            let left = nodes.len();
             for (s, e, side) in [(start, start + mid, 0), (start + mid, end, 1)] {
                 let (mut clo, mut chi) = (lo, hi);
                 if side == 0 {
@@ -110,24 +120,27 @@ impl Bvh {
                 } else {
                     clo[axis] = cut;
                 }
-                bvh.nodes.push(Node {
+                nodes.push(Node {
                     lo: empty.0,
                     hi: empty.1,
                     start: s as u32,
                     count: (e - s) as u32,
                 });
-                work.push((bvh.nodes.len() - 1, s, e, clo, chi));
+                work.push((nodes.len() - 1, s, e, clo, chi));
             }
-            bvh.nodes[node].start = left as u32;
-            bvh.nodes[node].count = 0;
+            nodes[node].start = left as u32;
+            nodes[node].count = 0;
         }
-        for i in (0..bvh.nodes.len()).rev() {
-            let n = bvh.nodes[i];
+        let order: Vec<u32> = items.iter().map(|&(_, i)| i).collect();
+        drop(items);
+        for i in (0..nodes.len()).rev() {
+            let n = nodes[i];
             let (lo, hi) = if n.count > 0 {
                 let s = n.start as usize;
-                bounds(&boxes, &bvh.order[s..s + n.count as usize])
+                let ids = &order[s..s + n.count as usize];
+                bounds(points, ids.iter().map(|&t| &triangles[t as usize]))
             } else {
-                let (l, r) = (bvh.nodes[n.start as usize], bvh.nodes[n.start as usize + 1]);
+                let (l, r) = (nodes[n.start as usize], nodes[n.start as usize + 1]);
                 (
                     [
                         l.lo[0].min(r.lo[0]),
@@ -141,10 +154,10 @@ impl Bvh {
                     ],
                 )
             };
-            bvh.nodes[i].lo = lo;
-            bvh.nodes[i].hi = hi;
+            nodes[i].lo = lo;
+            nodes[i].hi = hi;
         }
-        bvh
+        Bvh { nodes, order }
     }
 
     /// The nodes and the triangle order, as [`crate::prepared`] stores them.
