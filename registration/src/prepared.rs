@@ -19,7 +19,6 @@
 use crate::Error;
 use crate::surface::{Surface, SurfaceParts};
 use crate::wire::ModelId;
-use crc::{CRC_32_ISO_HDLC, Crc, Table};
 use std::path::Path;
 
 /// The file extension of prepared models.
@@ -30,9 +29,12 @@ pub const MAGIC: [u8; 8] = *b"TKAPREP\0";
 pub const VERSION: u32 = 1;
 
 const HEADER: usize = 8 + 4 + 8 + 4;
-// Slice-by-16: ~10x the bytewise table on the 2 MB of a femur (the checksum is on the path the
-// user waits for).
-const CHECKSUM: Crc<u32, Table<16>> = Crc::<u32, Table<16>>::new(&CRC_32_ISO_HDLC);
+/// The payload's CRC-32/ISO-HDLC (`crc32fast`: carry-less multiplication where the CPU has it,
+/// 0.2 ms on the 2 MB of a prepared femur where a slice-by-16 table took 1 ms; the checksum is
+/// on the path the user waits for).
+fn checksum(payload: &[u8]) -> u32 {
+    crc32fast::hash(payload)
+}
 
 /// Where a prepared model came from.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -103,7 +105,7 @@ pub fn prepare(source_path: &Path, out: &Path) -> Result<Prepared, Error> {
     file.extend_from_slice(&MAGIC);
     file.extend_from_slice(&VERSION.to_le_bytes());
     file.extend_from_slice(&(body.len() as u64).to_le_bytes());
-    file.extend_from_slice(&CHECKSUM.checksum(&body).to_le_bytes());
+    file.extend_from_slice(&checksum(&body).to_le_bytes());
     file.extend_from_slice(&body);
     crate::io::write_atomic(out, &file).map_err(|e| Error::io(out, e))?;
     Ok(Prepared {
@@ -116,7 +118,17 @@ pub fn prepare(source_path: &Path, out: &Path) -> Result<Prepared, Error> {
 /// Reads a prepared model written by [`prepare`].
 pub fn read_prepared(path: &Path) -> Result<Prepared, Error> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    parse_prepared(path, &bytes)
+    // The file's bytes are let go of as soon as they are decoded, so that the surface's
+    // rebuild reuses their pages instead of faulting in fresh ones (docs/registration.md,
+    // *Speed*: a fresh page costs ~3.5 µs on this VM, and the file is 2 MB).
+    let payload = decode_payload(&bytes);
+    drop(bytes);
+    payload
+        .and_then(into_prepared)
+        .map_err(|reason| Error::Format {
+            path: path.to_path_buf(),
+            reason,
+        })
 }
 
 /// [`read_prepared`] on bytes already read (`path` names them in errors).
@@ -130,13 +142,18 @@ pub fn parse_prepared(path: &Path, bytes: &[u8]) -> Result<Prepared, Error> {
 /// The checksum a prepared model's header carries for `payload` (the bytes after the header):
 /// for tools and tests that build or repair files.
 pub fn payload_checksum(payload: &[u8]) -> u32 {
-    CHECKSUM.checksum(payload)
+    checksum(payload)
 }
 
 /// Bytes before the payload: magic, version, payload length, checksum.
 pub const HEADER_LEN: usize = HEADER;
 
 fn decode(bytes: &[u8]) -> Result<Prepared, String> {
+    into_prepared(decode_payload(bytes)?)
+}
+
+/// The header's checks and the payload, decoded but not yet checked for consistency.
+fn decode_payload(bytes: &[u8]) -> Result<Payload, String> {
     if bytes.len() < HEADER || bytes[..8] != MAGIC {
         return Err("not a prepared model (run `tka-register prepare`)".into());
     }
@@ -159,10 +176,14 @@ fn decode(bytes: &[u8]) -> Result<Prepared, String> {
             body.len()
         ));
     }
-    if CHECKSUM.checksum(body) != word(20) {
+    if checksum(body) != word(20) {
         return Err("checksum mismatch: the file is damaged".into());
     }
-    let payload: Payload = postcard::from_bytes(body).map_err(|e| format!("payload: {e}"))?;
+    postcard::from_bytes(body).map_err(|e| format!("payload: {e}"))
+}
+
+/// The prepared model of a decoded payload, every index and number checked.
+fn into_prepared(payload: Payload) -> Result<Prepared, String> {
     if payload
         .regions
         .as_ref()

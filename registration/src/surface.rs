@@ -218,7 +218,10 @@ impl Surface {
             v.iter()
                 .all(|a| (Vector3::from(*a).norm() - 1.0).abs() < 1e-6)
         };
-        let points: Vec<Point3<f64>> = p.points.iter().map(|a| Point3::from(*a)).collect();
+        let tree = Tree::new_from_slice(&p.points)
+            .map_err(|_| "the kd-tree could not be built over the model points")?;
+        // The arrays become the surface's in place (the same layout; no fresh pages).
+        let points: Vec<Point3<f64>> = p.points.into_iter().map(Point3::from).collect();
         let mesh = match p.mesh {
             None => None,
             Some(m) => {
@@ -246,18 +249,16 @@ impl Surface {
                     bvh: crate::bvh::Bvh::from_parts(m.nodes, m.order, t)?,
                     spheres: bounding_spheres(&points, &m.triangles),
                     triangles: m.triangles,
-                    face_normals: m.face_normals.iter().map(|a| Vector3::from(*a)).collect(),
+                    face_normals: m.face_normals.into_iter().map(Vector3::from).collect(),
                     max_radius: m.max_radius,
                     offsets: m.offsets,
                     vertex_tris: m.vertex_tris,
                 })
             }
         };
-        let tree = Tree::new_from_slice(&p.points)
-            .map_err(|_| "the kd-tree could not be built over the model points")?;
         Ok(Surface {
             points,
-            normals: p.normals.iter().map(|a| Vector3::from(*a)).collect(),
+            normals: p.normals.into_iter().map(Vector3::from).collect(),
             normal_source: p.normal_source,
             tree,
             mesh,

@@ -80,9 +80,17 @@ fn forged(f: impl FnOnce(&mut Payload)) -> Vec<u8> {
     let body = postcard::to_stdvec(&p).unwrap();
     let mut file = bytes[..12].to_vec();
     file.extend_from_slice(&(body.len() as u64).to_le_bytes());
-    file.extend_from_slice(&CHECKSUM.checksum(&body).to_le_bytes());
+    file.extend_from_slice(&checksum(&body).to_le_bytes());
     file.extend_from_slice(&body);
     file
+}
+
+/// Files prepared before the checksum's implementation changed must still read: the check value
+/// of CRC-32/ISO-HDLC (the one the format names) over the ASCII digits 1–9.
+#[test]
+fn the_checksum_is_crc_32_iso_hdlc() {
+    assert_eq!(checksum(b"123456789"), 0xCBF4_3926);
+    assert_eq!(payload_checksum(b""), 0);
 }
 
 fn refused(bytes: &[u8]) -> String {
