@@ -220,7 +220,8 @@ impl Surface {
         };
         let tree = Tree::new_from_slice(&p.points)
             .map_err(|_| "the kd-tree could not be built over the model points")?;
-        // The arrays become the surface's in place (the same layout; no fresh pages).
+        // The arrays become the surface's in place (the same layout: `collect` reuses the
+        // allocation, so no fresh pages).
         let points: Vec<Point3<f64>> = p.points.into_iter().map(Point3::from).collect();
         let mesh = match p.mesh {
             None => None,

@@ -24,14 +24,14 @@ const REFUSED: u8 = 3;
 /// Keeps the memory the program frees for its next allocations instead of returning it to the
 /// kernel. glibc serves blocks of 128 KiB and more with a fresh `mmap` each and unmaps them on
 /// `free`, so every large buffer (a file's bytes, a surface's arrays, their temporaries) is
-/// paid again page by page: on this VM a page fault costs ~3–4.5 µs (a 1 MiB array ~1 ms), and
-/// a registration from `femur.stl` faulted ~1,900 pages (`timing_ms.total` 30 ms; with this,
-/// 21 ms: docs/registration.md, *Speed*). A short-lived process loses nothing by keeping them.
+/// paid again page by page: on this VM a page fault costs ~3–4.5 µs (a 1 MiB array ~1 ms). A
+/// registration from `femur.stl` faulted ~1,900 pages; this alone took ~300 of them off
+/// (docs/registration.md, *Speed*). A short-lived process loses nothing by keeping them.
 fn keep_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: `mallopt` only sets the allocator's parameters; it is called before any other
-    // thread exists, and the values are in range (glibc caps the threshold at 32 MiB on 64-bit
-    // targets: larger blocks still get their own mapping, and are rare here).
+    // thread exists, and the values are in range (blocks above 32 MiB still get their own
+    // mapping: none of a registration's arrays is that large).
     unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
         libc::mallopt(libc::M_TRIM_THRESHOLD, 256 << 20);
