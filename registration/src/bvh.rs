@@ -13,7 +13,7 @@ const LEAF: usize = 4;
 /// Deepest descent a query can need (the tree of 2³² triangles is 31 levels deep).
 const STACK: usize = 64;
 
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Node {
     pub(crate) lo: [f64; 3],
     pub(crate) hi: [f64; 3],

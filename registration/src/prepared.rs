@@ -10,23 +10,24 @@
 //! the registration read.
 //!
 //! Layout (little-endian): the magic `TKAPREP\0`, the format version (`u32`), the payload's
-//! length (`u64`) and CRC-32 (ISO-HDLC, `u32`), then the payload in `postcard` (serde's compact
-//! binary format; chosen over a hand-written layout because it is small, versioned by us, and
-//! decodes these arrays at memory speed). Reading checks the magic, the version, the length,
-//! the checksum, and then every index and number of the surface, so a damaged or hand-made file
-//! is an error naming the file, never a panic or a wrong answer.
+//! length (`u64`) and CRC-32 (ISO-HDLC, `u32`), then the payload ([`format`]: a `postcard`
+//! record of the array lengths, then the arrays as raw numbers, read straight into their
+//! vectors). Reading checks the magic, the version, the length, the lengths against it, the
+//! checksum, and then every index and number of the surface, so a damaged or hand-made file is
+//! an error naming the file, never a panic or a wrong answer.
 
 use crate::Error;
 use crate::surface::{Surface, SurfaceParts};
 use crate::wire::ModelId;
+use std::io::Read;
 use std::path::Path;
 
 /// The file extension of prepared models.
 pub const EXTENSION: &str = "tkam";
 /// The first bytes of every prepared model.
 pub const MAGIC: [u8; 8] = *b"TKAPREP\0";
-/// The format version this build writes and reads.
-pub const VERSION: u32 = 1;
+/// The format version this build writes and reads (1: the payload in `postcard`, read whole).
+pub const VERSION: u32 = 2;
 
 const HEADER: usize = 8 + 4 + 8 + 4;
 /// The payload's CRC-32/ISO-HDLC (`crc32fast`: carry-less multiplication where the CPU has it,
@@ -54,7 +55,10 @@ impl Source {
     }
 }
 
-#[derive(serde::Serialize, serde::Deserialize)]
+mod format;
+
+/// A prepared model's contents, as [`format`] writes and reads them.
+#[derive(Debug)]
 struct Payload {
     source: Source,
     surface: SurfaceParts,
@@ -97,7 +101,7 @@ pub fn prepare(source_path: &Path, out: &Path) -> Result<Prepared, Error> {
         surface: surface.to_parts(),
         regions: model.regions,
     };
-    let body = postcard::to_stdvec(&payload).map_err(|e| Error::Format {
+    let body = format::encode(&payload).map_err(|e| Error::Format {
         path: out.to_path_buf(),
         reason: format!("could not encode the prepared model: {e}"),
     })?;
@@ -115,20 +119,56 @@ pub fn prepare(source_path: &Path, out: &Path) -> Result<Prepared, Error> {
     })
 }
 
-/// Reads a prepared model written by [`prepare`].
+/// Reads a prepared model written by [`prepare`]: the header, then each array of the payload
+/// straight from the file into its vector, the checksum computed on the way (no copy of the
+/// whole file in memory: on this VM its 2 MB of fresh pages cost ~2 ms; docs/registration.md,
+/// *Speed*).
 pub fn read_prepared(path: &Path) -> Result<Prepared, Error> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    // The file's bytes are let go of as soon as they are decoded, so that the surface's
-    // rebuild reuses their pages instead of faulting in fresh ones (docs/registration.md,
-    // *Speed*: a fresh page costs ~3.5 µs on this VM, and the file is 2 MB).
-    let payload = decode_payload(&bytes);
-    drop(bytes);
-    payload
-        .and_then(into_prepared)
-        .map_err(|reason| Error::Format {
-            path: path.to_path_buf(),
-            reason,
-        })
+    let format_error = |reason: String| Error::Format {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let size = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    if size < HEADER as u64 {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        return parse_prepared(path, &bytes);
+    }
+    let mut header = [0u8; HEADER];
+    file.read_exact(&mut header)
+        .map_err(|e| Error::io(path, e))?;
+    let (len, crc) = check_header(&header, size - HEADER as u64).map_err(format_error)?;
+    let mut reader = Checksummed {
+        inner: std::io::BufReader::with_capacity(64 << 10, file),
+        hasher: crc32fast::Hasher::new(),
+    };
+    let payload = format::decode(&mut reader, len);
+    if payload.is_err() {
+        // The rest through the checksum too, so that a damaged file says so whatever its
+        // damage made the decoding stumble on.
+        std::io::copy(&mut reader, &mut std::io::sink()).map_err(|e| Error::io(path, e))?;
+    }
+    if reader.hasher.finalize() != crc {
+        return Err(format_error(DAMAGED.into()));
+    }
+    payload.and_then(into_prepared).map_err(format_error)
+}
+
+/// What a checksum mismatch says.
+const DAMAGED: &str = "checksum mismatch: the file is damaged";
+
+/// A reader that updates a CRC-32 with every byte it passes on.
+struct Checksummed<R> {
+    inner: R,
+    hasher: crc32fast::Hasher,
+}
+
+impl<R: Read> Read for Checksummed<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.hasher.update(&buf[..n]);
+        Ok(n)
+    }
 }
 
 /// [`read_prepared`] on bytes already read (`path` names them in errors).
@@ -154,11 +194,29 @@ fn decode(bytes: &[u8]) -> Result<Prepared, String> {
 
 /// The header's checks and the payload, decoded but not yet checked for consistency.
 fn decode_payload(bytes: &[u8]) -> Result<Payload, String> {
-    if bytes.len() < HEADER || bytes[..8] != MAGIC {
-        return Err("not a prepared model (run `tka-register prepare`)".into());
+    if bytes.len() < HEADER {
+        return Err(NOT_PREPARED.into());
     }
-    let word =
-        |at: usize| u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]]);
+    let (len, crc) = check_header(&bytes[..HEADER], (bytes.len() - HEADER) as u64)?;
+    let mut body = &bytes[HEADER..];
+    if checksum(body) != crc {
+        return Err(DAMAGED.into());
+    }
+    format::decode(&mut body, len)
+}
+
+/// What a file that is no prepared model says.
+const NOT_PREPARED: &str = "not a prepared model (run `tka-register prepare`)";
+
+/// The payload's length and checksum from `header`, checked against the `available` bytes
+/// after it.
+fn check_header(header: &[u8], available: u64) -> Result<(u64, u32), String> {
+    if header.len() < HEADER || header[..8] != MAGIC {
+        return Err(NOT_PREPARED.into());
+    }
+    let word = |at: usize| {
+        u32::from_le_bytes([header[at], header[at + 1], header[at + 2], header[at + 3]])
+    };
     let version = word(8);
     if version != VERSION {
         return Err(format!(
@@ -167,19 +225,15 @@ fn decode_payload(bytes: &[u8]) -> Result<Payload, String> {
         ));
     }
     let mut len = [0u8; 8];
-    len.copy_from_slice(&bytes[12..20]);
+    len.copy_from_slice(&header[12..20]);
     let len = u64::from_le_bytes(len);
-    let body = &bytes[HEADER..];
-    if body.len() as u64 != len {
+    if available != len {
         return Err(format!(
-            "truncated or extended: the header says {len} bytes of payload, the file has {}",
-            body.len()
+            "truncated or extended: the header says {len} bytes of payload, the file has \
+             {available}"
         ));
     }
-    if checksum(body) != word(20) {
-        return Err("checksum mismatch: the file is damaged".into());
-    }
-    postcard::from_bytes(body).map_err(|e| format!("payload: {e}"))
+    Ok((len, word(20)))
 }
 
 /// The prepared model of a decoded payload, every index and number checked.

@@ -76,7 +76,7 @@ pub struct Closest {
 }
 
 /// A [`Surface`] without its kd-tree, in plain arrays: what a prepared model stores.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq)]
 pub(crate) struct SurfaceParts {
     pub(crate) points: Vec<[f64; 3]>,
     pub(crate) normals: Vec<[f64; 3]>,
@@ -86,7 +86,7 @@ pub(crate) struct SurfaceParts {
 }
 
 /// The mesh part of [`SurfaceParts`].
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq)]
 pub(crate) struct MeshParts {
     pub(crate) triangles: Vec<[u32; 3]>,
     pub(crate) face_normals: Vec<[f64; 3]>,

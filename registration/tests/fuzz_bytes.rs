@@ -163,7 +163,9 @@ fn random_bytes_in_every_format() {
 
 #[test]
 fn prepared_models_never_panic() {
-    use registration::prepared::{HEADER_LEN, parse_prepared, payload_checksum, prepare};
+    use registration::prepared::{
+        HEADER_LEN, parse_prepared, payload_checksum, prepare, read_prepared,
+    };
     let dir = scratch();
     let src = dir.join("small.ply");
     write_ply(&src, &model(), PlyEncoding::BinaryLittleEndian).unwrap();
@@ -184,8 +186,23 @@ fn prepared_models_never_panic() {
                 let c = payload_checksum(&b[HEADER_LEN..]);
                 b[20..24].copy_from_slice(&c.to_le_bytes());
             }
-            if let Err(e) = parse_prepared(path, &b) {
+            let from_bytes = parse_prepared(path, &b);
+            if let Err(e) = &from_bytes {
                 assert!(e.to_string().contains("small.tkam"), "{e}");
+            }
+            // The file is read its own way (array by array, the checksum on the way): it must
+            // neither panic nor disagree with the bytes.
+            let file = dir.join("mutated.tkam");
+            std::fs::write(&file, &b).unwrap();
+            let from_file = read_prepared(&file);
+            assert_eq!(
+                from_file.is_ok(),
+                from_bytes.is_ok(),
+                "{:?}",
+                from_file.err()
+            );
+            if let Err(e) = from_file {
+                assert!(e.to_string().contains("mutated.tkam"), "{e}");
             }
         },
     );

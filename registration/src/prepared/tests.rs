@@ -75,9 +75,9 @@ fn prepared_bytes() -> Vec<u8> {
 /// between such a file and the queries.
 fn forged(f: impl FnOnce(&mut Payload)) -> Vec<u8> {
     let bytes = prepared_bytes();
-    let mut p: Payload = postcard::from_bytes(&bytes[HEADER..]).unwrap();
+    let mut p = decode_payload(&bytes).unwrap();
     f(&mut p);
-    let body = postcard::to_stdvec(&p).unwrap();
+    let body = format::encode(&p).unwrap();
     let mut file = bytes[..12].to_vec();
     file.extend_from_slice(&(body.len() as u64).to_le_bytes());
     file.extend_from_slice(&checksum(&body).to_le_bytes());
@@ -93,11 +93,24 @@ fn the_checksum_is_crc_32_iso_hdlc() {
     assert_eq!(payload_checksum(b""), 0);
 }
 
+/// Why `bytes` are refused, by [`decode`]; [`read_prepared`], which reads a file its own way
+/// (array by array, the checksum on the way), must refuse them for the same reason.
 fn refused(bytes: &[u8]) -> String {
-    match decode(bytes) {
+    let reason = match decode(bytes) {
         Ok(_) => panic!("accepted"),
         Err(e) => e,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("refused.tkam");
+    std::fs::write(&file, bytes).unwrap();
+    match read_prepared(&file) {
+        Ok(_) => panic!("accepted from the file: {reason}"),
+        Err(e) => assert!(
+            e.to_string().contains(&reason) && e.to_string().contains("refused.tkam"),
+            "{e} / {reason}"
+        ),
     }
+    reason
 }
 
 #[test]
@@ -113,6 +126,13 @@ fn damaged_files_are_refused_by_the_header_and_the_checksum() {
     let mid = HEADER + (good.len() - HEADER) / 2;
     flipped[mid] ^= 0x10;
     assert!(refused(&flipped).contains("checksum"));
+    // Cut short with a header that agrees: the record's lengths no longer fit the payload.
+    let mut short = good[..good.len() - 8].to_vec();
+    let len = (short.len() - HEADER) as u64;
+    short[12..20].copy_from_slice(&len.to_le_bytes());
+    let crc = payload_checksum(&short[HEADER..]);
+    short[20..24].copy_from_slice(&crc.to_le_bytes());
+    assert!(refused(&short).contains("array lengths"));
 }
 
 /// A change made to a valid payload.
