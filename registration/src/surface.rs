@@ -142,23 +142,44 @@ fn as_arrays(points: &[Point3<f64>]) -> Vec<[f64; 3]> {
 }
 
 fn build_tree(points: &[Point3<f64>]) -> Result<Tree, Error> {
-    Tree::new_from_slice(&as_arrays(points))
+    // The points as the tree takes them, without a copy (a `Point3<f64>` is three `f64`s).
+    Tree::new_from_slice(bytemuck::cast_slice(points))
         .map_err(|_| Error::Degenerate("the kd-tree could not be built over the model points"))
 }
 
 impl Surface {
     /// Builds the kd-tree(s) and the normals of a model.
     pub fn new(model: &Model) -> Result<Surface, Error> {
-        if model.points.len() < 3 {
+        Self::build(
+            model.points.clone(),
+            model.normals.clone(),
+            model.triangles.as_deref(),
+        )
+    }
+
+    /// [`Surface::new`] taking the model's arrays over instead of copying them (on this VM a
+    /// fresh page costs ~3.5 µs: the points and normals of a 14,000-vertex model are 170 of
+    /// them). The same surface, bit for bit.
+    pub fn from_model(model: Model) -> Result<Surface, Error> {
+        Self::build(model.points, model.normals, model.triangles.as_deref())
+    }
+
+    fn build(
+        points: Vec<Point3<f64>>,
+        normals: Option<Vec<Vector3<f64>>>,
+        triangles: Option<&[[u32; 3]]>,
+    ) -> Result<Surface, Error> {
+        if points.len() < 3 {
             return Err(Error::Degenerate("a model needs at least 3 points"));
         }
-        let tree = build_tree(&model.points)?;
-        let mesh = match &model.triangles {
-            Some(t) if !t.is_empty() => Some(Mesh::new(&model.points, t)?),
+        let tree = build_tree(&points)?;
+        let mesh = match triangles {
+            Some(t) if !t.is_empty() => Some(Mesh::new(&points, t)?),
             _ => None,
         };
+        let n = points.len();
         let mut surface = Surface {
-            points: model.points.clone(),
+            points,
             normals: Vec::new(),
             normal_source: NormalSource::Estimated,
             tree,
@@ -166,8 +187,8 @@ impl Surface {
             spacing: 0.0,
         };
         surface.spacing = surface.median_spacing();
-        let (normals, source) = match (&model.normals, &surface.mesh) {
-            (Some(n), _) if n.len() == model.points.len() => (n.clone(), NormalSource::File),
+        let (normals, source) = match (normals, &surface.mesh) {
+            (Some(v), _) if v.len() == n => (v, NormalSource::File),
             (_, Some(mesh)) => (mesh.vertex_normals(&surface), NormalSource::Mesh),
             _ => (surface.estimate_normals(), NormalSource::Estimated),
         };
@@ -765,6 +786,32 @@ mod tests {
                     let (c, signed) = s.closest_and_signed_distance(&q, matching);
                     assert_eq!(c, s.closest(&q, matching), "{q} {matching:?}");
                     assert_eq!(signed, s.signed_distance_to_surface(&q), "{q} {matching:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_surface_from_the_model_taken_over_is_the_surface_from_a_copy() {
+        let mesh = bumpy();
+        let mut points = bumpy();
+        points.triangles = None;
+        for m in [mesh, points] {
+            let (a, b) = (
+                Surface::new(&m).unwrap(),
+                Surface::from_model(m.clone()).unwrap(),
+            );
+            assert_eq!((a.points(), a.normals()), (b.points(), b.normals()));
+            assert_eq!(
+                (a.spacing(), a.normal_source()),
+                (b.spacing(), b.normal_source())
+            );
+            for q in [
+                Point3::new(0.011, 0.013, 0.002),
+                Point3::new(-0.001, 0.02, -0.004),
+            ] {
+                for matching in [Matching::Vertices, Matching::Triangles] {
+                    assert_eq!(a.closest(&q, matching), b.closest(&q, matching));
                 }
             }
         }

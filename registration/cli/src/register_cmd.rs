@@ -36,7 +36,7 @@ impl ModelInput {
     pub(crate) fn surface(self) -> Result<(Surface, Option<ModelId>), Error> {
         Ok(match self {
             ModelInput::Prepared(p) => (p.surface, Some(p.source.model_id())),
-            ModelInput::File(m) => (Surface::new(&m)?, None),
+            ModelInput::File(m) => (Surface::from_model(m)?, None),
         })
     }
 }
