@@ -489,3 +489,66 @@ fn the_job_is_not_ready_until_the_fitted_bone_monitor_delivers() {
     );
     assert_eq!(report.final_mode, Mode::Executing);
 }
+
+/// A hardware fault mid-cut, reset as soon as the controller takes it, then resumed as soon as
+/// the arm is at rest: the job goes on to its end without a protective stop. Before, the reset
+/// left the job's pause ramp where the fault had found it, so `Paused` went on commanding the
+/// path from where its clock had stopped, at the speed it had, while the gate had braked the
+/// arm past that point: the arm chased a target that then stopped short of it,
+/// `joint_acceleration_limit` (the serial rehearsal's force-sensor timeouts under load met it).
+#[test]
+fn a_fault_reset_while_the_arm_brakes_and_resumed_at_rest_finishes_the_job() {
+    // The short tibial job (one plane, ~31 s of motion), faulted 10 s in.
+    let mut rig = rig_for(&["tibia_short.toml"]);
+    let mut clock = StepClock::new(1_000_000_000);
+    run_on(&mut rig, &mut clock, for_s(10.0), |ctl, now, r| {
+        start_when_ready(ctl, now, r);
+        true
+    });
+    let speed = |ctl: &Controller| {
+        ctl.gate()
+            .released_qd()
+            .iter()
+            .fold(0.0_f64, |a, v| a.max(v.abs()))
+    };
+    assert_eq!(rig.ctl.mode(), Mode::Executing);
+    assert!(speed(&rig.ctl) > 1e-3, "moving when the link fails");
+
+    rig.ft.set_link_down(true);
+    run_on(&mut rig, &mut clock, for_s(0.005), |_, _, _| true);
+    assert_eq!(rig.ctl.mode(), Mode::Fault);
+    rig.ft.set_link_down(false);
+
+    let (mut reset_at_speed, mut resumed, mut modes) = (None, false, Vec::new());
+    let report = run_on(&mut rig, &mut clock, for_s(60.0), |ctl, now, r| {
+        if modes.last() != Some(&r.mode) {
+            modes.push(r.mode);
+        }
+        match r.mode {
+            Mode::Fault => {
+                if ctl.command(now, Op::Reset).taken {
+                    reset_at_speed = Some(speed(ctl));
+                }
+            }
+            Mode::Paused if !resumed => resumed = ctl.command(now, Op::Resume).taken,
+            _ => {}
+        }
+        r.mode != Mode::Done
+    });
+    assert!(
+        reset_at_speed.is_some(),
+        "the fault's reset was never taken"
+    );
+    assert!(resumed, "never resumed: {modes:?}");
+    assert!(
+        !modes.contains(&Mode::ProtectiveStop),
+        "a protective stop on the way: {modes:?}, {:?}",
+        rig.ctl.gate().stop_reason()
+    );
+    assert_eq!(
+        (modes.last(), rig.ctl.mode()),
+        (Some(&Mode::Done), Mode::Done),
+        "{modes:?}, {:?}",
+        report.end
+    );
+}

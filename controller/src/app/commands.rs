@@ -221,8 +221,8 @@ impl Controller {
                 if was_off {
                     self.log.note(now_ns, Note::DrivesPowered, cmd.name(), 0.0);
                 }
+                // The transition's reset of the job's ramp is `feed`'s (`Cause::ResetAccepted`).
                 self.feed(now_ns, Event::GateReset);
-                self.exec.after_stop();
                 self.reply_mode(cmd)
             }
             Err(e) => self.refuse(now_ns, cmd, safety_error_text(e)),

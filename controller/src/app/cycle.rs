@@ -233,6 +233,14 @@ impl Controller {
         let out = self.modes.handle(event);
         match out {
             ModeOutcome::Transition(t) => {
+                if matches!(t.cause, Cause::ResetAccepted) {
+                    // A protective stop's or a hardware fault's reset: the job waits for the
+                    // operator's resume, which rejoins the path from where the gate left the
+                    // arm and ramps up from rest. (A fault's reset used to leave the pause ramp
+                    // as the fault found it: `Paused` then went on along the path from where
+                    // its clock had stopped, behind the arm the gate had braked past it.)
+                    self.exec.after_stop();
+                }
                 if t.to == Mode::Paused {
                     self.pauses.count(PauseCause::of(&t.cause));
                     if matches!(t.cause, Cause::Registration(..) | Cause::Loop(_)) {

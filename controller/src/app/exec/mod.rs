@@ -40,10 +40,18 @@ use moves::{rejoin_duration_s, retreat_to, transfer};
 pub use phase::{Phase, Position, Request};
 use ramp::PauseRamp;
 
-/// Smallest distance from the path that needs a rejoin move, m.
-const REJOIN_EPS_M: f64 = 2e-5;
-/// Smallest orientation error from the path that needs a rejoin move, rad.
-const REJOIN_EPS_RAD: f64 = 2e-4;
+/// Smallest distance from the path that needs a rejoin move, m: what separates an arm the job
+/// paused on its path (there to rounding) from one a stop braked along its joint-space chord
+/// past the point where the job's clock stopped. Resumed without a rejoin, the path restarts
+/// from that point, behind the arm: a step of up to this distance in the first cycle from rest,
+/// which the gate can only release in part, and the arm, chasing the path as it ramps up, then
+/// cannot stop where it must (`joint_acceleration_limit`). At 20 µm, the threshold before, the
+/// serial rehearsal stopped on every resume after short stops until the braking had added up
+/// to more than that.
+const REJOIN_EPS_M: f64 = 1e-7;
+/// Smallest orientation error from the path that needs a rejoin move, rad (see
+/// [`REJOIN_EPS_M`]).
+const REJOIN_EPS_RAD: f64 = 1e-6;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Pending {
