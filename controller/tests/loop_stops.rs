@@ -519,26 +519,19 @@ fn a_fault_reset_while_the_arm_brakes_and_resumed_at_rest_finishes_the_job() {
     assert_eq!(rig.ctl.mode(), Mode::Fault);
     rig.ft.set_link_down(false);
 
-    let (mut reset_at_speed, mut resumed, mut modes) = (None, false, Vec::new());
+    let (mut reset, mut resumed, mut modes) = (false, false, Vec::new());
     let report = run_on(&mut rig, &mut clock, for_s(60.0), |ctl, now, r| {
         if modes.last() != Some(&r.mode) {
             modes.push(r.mode);
         }
         match r.mode {
-            Mode::Fault => {
-                if ctl.command(now, Op::Reset).taken {
-                    reset_at_speed = Some(speed(ctl));
-                }
-            }
+            Mode::Fault if !reset => reset = ctl.command(now, Op::Reset).taken,
             Mode::Paused if !resumed => resumed = ctl.command(now, Op::Resume).taken,
             _ => {}
         }
         r.mode != Mode::Done
     });
-    assert!(
-        reset_at_speed.is_some(),
-        "the fault's reset was never taken"
-    );
+    assert!(reset, "the fault's reset was never taken");
     assert!(resumed, "never resumed: {modes:?}");
     assert!(
         !modes.contains(&Mode::ProtectiveStop),
