@@ -141,10 +141,9 @@ fn as_arrays(points: &[Point3<f64>]) -> Vec<[f64; 3]> {
     points.iter().map(|p| [p.x, p.y, p.z]).collect()
 }
 
-fn build_tree(points: &[Point3<f64>]) -> Result<Tree, Error> {
-    // The points as the tree takes them, without a copy (a `Point3<f64>` is three `f64`s).
-    Tree::new_from_slice(bytemuck::cast_slice(points))
-        .map_err(|_| Error::Degenerate("the kd-tree could not be built over the model points"))
+/// The kd-tree over `points` (a model's or a prepared model's), or why it could not be built.
+fn build_tree(points: &[[f64; 3]]) -> Result<Tree, &'static str> {
+    Tree::new_from_slice(points).map_err(|_| "the kd-tree could not be built over the model points")
 }
 
 impl Surface {
@@ -172,7 +171,8 @@ impl Surface {
         if points.len() < 3 {
             return Err(Error::Degenerate("a model needs at least 3 points"));
         }
-        let tree = build_tree(&points)?;
+        // The points as the tree takes them, without a copy (a `Point3<f64>` is three `f64`s).
+        let tree = build_tree(bytemuck::cast_slice(&points)).map_err(Error::Degenerate)?;
         let mesh = match triangles {
             Some(t) if !t.is_empty() => Some(Mesh::new(&points, t)?),
             _ => None,
@@ -239,8 +239,7 @@ impl Surface {
             v.iter()
                 .all(|a| (Vector3::from(*a).norm() - 1.0).abs() < 1e-6)
         };
-        let tree = Tree::new_from_slice(&p.points)
-            .map_err(|_| "the kd-tree could not be built over the model points")?;
+        let tree = build_tree(&p.points)?;
         // The arrays become the surface's in place (the same layout: `collect` reuses the
         // allocation, so no fresh pages).
         let points: Vec<Point3<f64>> = p.points.into_iter().map(Point3::from).collect();

@@ -36,40 +36,29 @@ fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-fn tka_register(args: &[&Path]) {
-    let status = Command::new(BIN)
-        .args(args)
+/// Runs `cmd` (a `tka-register` command line) to its successful end, its output discarded.
+fn run(cmd: &mut Command) {
+    let status = cmd
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .status()
         .unwrap();
-    assert!(status.success(), "tka-register {args:?}: {status}");
+    assert!(status.success(), "{cmd:?}: {status}");
 }
 
 /// One registration in a fresh process: its `timing_ms`, in the order of [`PHASES`].
 fn register_once(model: &Path, data: &Path, case: &Path, out: &Path) -> [f64; 8] {
-    let [register, model_flag, data_flag, ml, dl, out_flag] = [
-        "register",
-        "--model",
-        "--data",
-        "--model-landmarks",
-        "--data-landmarks",
-        "--out",
-    ]
-    .map(Path::new);
-    tka_register(&[
-        register,
-        model_flag,
-        model,
-        data_flag,
-        data,
-        ml,
-        &case.join("model_landmarks.csv"),
-        dl,
-        &case.join("data_landmarks.csv"),
-        out_flag,
-        out,
-    ]);
+    run(Command::new(BIN)
+        .args(["register", "--model"])
+        .arg(model)
+        .arg("--data")
+        .arg(data)
+        .arg("--model-landmarks")
+        .arg(case.join("model_landmarks.csv"))
+        .arg("--data-landmarks")
+        .arg(case.join("data_landmarks.csv"))
+        .arg("--out")
+        .arg(out));
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap();
     PHASES.map(|p| json["timing_ms"][p].as_f64().unwrap())
@@ -96,13 +85,11 @@ fn process(c: &mut Criterion) {
         std::fs::write(&first_100, head.join("\n") + "\n").unwrap();
         let stl = root().join(format!("data/bones/{bone}.stl"));
         let prepared = scratch.path().join(format!("{bone}.tkam"));
-        tka_register(&[
-            Path::new("prepare"),
-            Path::new("--model"),
-            &stl,
-            Path::new("--out"),
-            &prepared,
-        ]);
+        run(Command::new(BIN)
+            .args(["prepare", "--model"])
+            .arg(&stl)
+            .arg("--out")
+            .arg(&prepared));
         let models = [root().join(format!("data/bones/{bone}.ply")), stl, prepared];
         for model in &models {
             for (points, data) in [(100, &first_100), (200, &all)] {
@@ -124,6 +111,9 @@ fn process(c: &mut Criterion) {
                     })
                 });
                 let runs = runs.into_inner();
+                if runs.is_empty() {
+                    continue; // filtered out on the command line
+                }
                 let line: Vec<String> = PHASES
                     .iter()
                     .enumerate()

@@ -40,8 +40,13 @@ struct MeshMeta {
     vertex_tris: u64,
 }
 
-/// Bytes of one hierarchy node in the file.
-const NODE_BYTES: u64 = 56;
+/// Why a big-endian build neither writes nor reads prepared models.
+const LITTLE_ENDIAN_ONLY: &str = "prepared models are little-endian; this build is big-endian";
+
+/// Bytes of one element of type `T` in the file (its arrays are `T`'s bytes as they are).
+fn bytes_of<T>() -> u64 {
+    std::mem::size_of::<T>() as u64
+}
 
 fn node_words(n: &Node) -> [u64; 7] {
     let [a, b, c] = n.lo.map(f64::to_bits);
@@ -69,7 +74,7 @@ fn node_of(w: [u64; 7]) -> Node {
 /// The payload's bytes (what the header's length and checksum cover).
 pub(super) fn encode(p: &Payload) -> Result<Vec<u8>, String> {
     if cfg!(target_endian = "big") {
-        return Err("prepared models are little-endian; this build is big-endian".into());
+        return Err(LITTLE_ENDIAN_ONLY.into());
     }
     let s = &p.surface;
     let len = |v: usize| v as u64;
@@ -115,7 +120,7 @@ pub(super) fn encode(p: &Payload) -> Result<Vec<u8>, String> {
 /// then each array straight into its vector.
 pub(super) fn decode(r: &mut impl Read, len: u64) -> Result<Payload, String> {
     if cfg!(target_endian = "big") {
-        return Err("prepared models are little-endian; this build is big-endian".into());
+        return Err(LITTLE_ENDIAN_ONLY.into());
     }
     let short = |e: std::io::Error| format!("payload: {e}");
     let mut word = [0u8; 4];
@@ -128,16 +133,17 @@ pub(super) fn decode(r: &mut impl Read, len: u64) -> Result<Payload, String> {
     r.read_exact(&mut meta).map_err(short)?;
     let meta: Meta = postcard::from_bytes(&meta).map_err(|e| format!("payload: {e}"))?;
     let m = meta.mesh.as_ref();
+    // Each array's length and element size, as read below.
     let arrays = [
-        (meta.points, 24),
-        (meta.normals, 24),
-        (m.map_or(0, |m| m.triangles), 12),
-        (m.map_or(0, |m| m.face_normals), 24),
-        (m.map_or(0, |m| m.nodes), NODE_BYTES),
-        (m.map_or(0, |m| m.order), 4),
-        (m.map_or(0, |m| m.offsets), 4),
-        (m.map_or(0, |m| m.vertex_tris), 4),
-        (meta.regions.unwrap_or(0), 1),
+        (meta.points, bytes_of::<[f64; 3]>()),
+        (meta.normals, bytes_of::<[f64; 3]>()),
+        (m.map_or(0, |m| m.triangles), bytes_of::<[u32; 3]>()),
+        (m.map_or(0, |m| m.face_normals), bytes_of::<[f64; 3]>()),
+        (m.map_or(0, |m| m.nodes), bytes_of::<[u64; 7]>()),
+        (m.map_or(0, |m| m.order), bytes_of::<u32>()),
+        (m.map_or(0, |m| m.offsets), bytes_of::<u32>()),
+        (m.map_or(0, |m| m.vertex_tris), bytes_of::<u32>()),
+        (meta.regions.unwrap_or(0), bytes_of::<u8>()),
     ];
     let size = arrays.iter().try_fold(4 + meta_len, |acc, &(n, b)| {
         n.checked_mul(b)?.checked_add(acc)
