@@ -6,6 +6,7 @@
 //! radius search over the triangle centroids (`cargo bench -p tka-lab --bench
 //! registration`). Queries do not allocate.
 
+use crate::store::Store;
 use nalgebra::Point3;
 
 /// Triangles per leaf.
@@ -13,7 +14,10 @@ const LEAF: usize = 4;
 /// Deepest descent a query can need (the tree of 2³² triangles is 31 levels deep).
 const STACK: usize = 64;
 
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// A box of the hierarchy. `repr(C)` with no padding: a prepared model stores the nodes as
+/// these bytes and reads them in place.
+#[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
 pub(crate) struct Node {
     pub(crate) lo: [f64; 3],
     pub(crate) hi: [f64; 3],
@@ -26,8 +30,8 @@ pub(crate) struct Node {
 /// The hierarchy (triangle indices in the caller's numbering).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Bvh {
-    nodes: Vec<Node>,
-    order: Vec<u32>,
+    nodes: Store<Node>,
+    order: Store<u32>,
 }
 
 /// The bounding box of triangle `t`.
@@ -157,11 +161,14 @@ impl Bvh {
             nodes[i].lo = lo;
             nodes[i].hi = hi;
         }
-        Bvh { nodes, order }
+        Bvh {
+            nodes: nodes.into(),
+            order: order.into(),
+        }
     }
 
     /// The nodes and the triangle order, as [`crate::prepared`] stores them.
-    pub(crate) fn parts(&self) -> (&[Node], &[u32]) {
+    pub(crate) fn parts(&self) -> (&Store<Node>, &Store<u32>) {
         (&self.nodes, &self.order)
     }
 
@@ -169,8 +176,8 @@ impl Bvh {
     /// and terminates (children after their parent, leaves inside `order`, every triangle
     /// index below `triangles`), whatever the file says.
     pub(crate) fn from_parts(
-        nodes: Vec<Node>,
-        order: Vec<u32>,
+        nodes: Store<Node>,
+        order: Store<u32>,
         triangles: usize,
     ) -> Result<Bvh, &'static str> {
         if nodes.is_empty() {
@@ -213,28 +220,31 @@ impl Bvh {
             }
             s
         };
+        // The arrays as slices once: a prepared model's are views into its file, and each
+        // access through a view checks its bounds and alignment again.
+        let (nodes, order): (&[Node], &[u32]) = (&self.nodes, &self.order);
         let mut stack = [0u32; STACK];
         let mut top = 0usize;
-        if self.nodes.is_empty() {
+        if nodes.is_empty() {
             return;
         }
         stack[top] = 0;
         top += 1;
         while top > 0 {
             top -= 1;
-            let n = &self.nodes[stack[top] as usize];
+            let n = &nodes[stack[top] as usize];
             if d2(n) >= bound(state) {
                 continue;
             }
             if n.count > 0 {
                 let s = n.start as usize;
-                for &t in &self.order[s..s + n.count as usize] {
+                for &t in &order[s..s + n.count as usize] {
                     visit(state, t);
                 }
                 continue;
             }
             let (l, r) = (n.start, n.start + 1);
-            let (dl, dr) = (d2(&self.nodes[l as usize]), d2(&self.nodes[r as usize]));
+            let (dl, dr) = (d2(&nodes[l as usize]), d2(&nodes[r as usize]));
             // Nearer child on top of the stack, visited first.
             let (near, far) = if dl <= dr { (l, r) } else { (r, l) };
             if top + 2 <= STACK {

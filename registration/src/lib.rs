@@ -57,6 +57,7 @@ pub mod prepared;
 // The model ready for closest-point queries.
 pub mod bvh;
 pub mod geometry;
+mod store;
 pub mod surface;
 
 // The paper's stages, and the protocol that runs them.

@@ -11,27 +11,38 @@
 //!
 //! Layout (little-endian): the magic `TKAPREP\0`, the format version (`u32`), the payload's
 //! length (`u64`) and CRC-32 (ISO-HDLC, `u32`), then the payload ([`format`]: a `postcard`
-//! record of the array lengths, then the arrays as raw numbers, read straight into their
-//! vectors). Reading checks the magic, the version, the length, the lengths against it, the
-//! checksum, and then every index and number of the surface, so a damaged or hand-made file is
-//! an error naming the file, never a panic or a wrong answer.
+//! record of the array lengths, then the arrays as raw numbers, each aligned to 64 bytes).
+//! Reading maps the file and uses the arrays where they lie (no copy: [`crate::store`]). It
+//! checks the magic, the version, the length, the checksum, the lengths against the length,
+//! and every length and index of the surface: a damaged file is an error naming the file, and
+//! so is a hand-made one that could make a query go out of bounds or loop, never a panic.
+//!
+//! **A mapped file must not change while it is in use.** `prepare` never writes a prepared
+//! model in place: it writes a new file and renames it over the old one, so a reader's mapping
+//! keeps the old file whole. Another program that wrote into the file would change what a
+//! registration reads under it; [`Prepared::seal`] checks the checksum again after the
+//! registration, so such a result is refused instead of used. One that truncated it would end
+//! the reading process with `SIGBUS` (no result, nothing published).
 
 use crate::Error;
+use crate::store::Bytes;
 use crate::surface::{Surface, SurfaceParts};
 use crate::wire::ModelId;
-use std::io::Read;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// The file extension of prepared models.
 pub const EXTENSION: &str = "tkam";
 /// The first bytes of every prepared model.
 pub const MAGIC: [u8; 8] = *b"TKAPREP\0";
-/// The format version this build writes and reads (1: the payload in `postcard`, read whole).
-pub const VERSION: u32 = 2;
+/// The format version this build writes and reads (1: the payload in `postcard`, read whole;
+/// 2: the arrays packed, read into vectors; 3: the arrays aligned, used in place, and the
+/// triangles' bounding spheres stored).
+pub const VERSION: u32 = 3;
 
 const HEADER: usize = 8 + 4 + 8 + 4;
 /// The payload's CRC-32/ISO-HDLC (`crc32fast`: carry-less multiplication where the CPU has it,
-/// 0.2 ms on the 2 MB of a prepared femur where a slice-by-16 table took 1 ms; the checksum is
+/// 0.2 ms on the 2.6 MB of a prepared femur where a slice-by-16 table took 1 ms; the checksum is
 /// on the path the user waits for).
 fn checksum(payload: &[u8]) -> u32 {
     crc32fast::hash(payload)
@@ -74,6 +85,41 @@ pub struct Prepared {
     pub source: Source,
     /// Per-point region labels of the source (PLY `region`), when it had them.
     pub regions: Option<Vec<u8>>,
+    /// What [`Prepared::seal`] checks again.
+    seal: Seal,
+}
+
+/// A prepared model's bytes and the checksum they were read with: [`Seal::check`] tells
+/// whether the file the surface's arrays lie in is still what was checked when it was read.
+#[derive(Debug, Clone)]
+pub struct Seal {
+    path: PathBuf,
+    bytes: Option<Arc<Bytes>>,
+    crc: u32,
+}
+
+impl Seal {
+    /// An error when the bytes a prepared model was read from no longer match the checksum they
+    /// were accepted with (another program wrote into the mapped file since); always `Ok` for a
+    /// model built in memory. ~0.2 ms for a prepared femur.
+    pub fn check(&self) -> Result<(), Error> {
+        match &self.bytes {
+            Some(b) if checksum(&b.as_slice()[HEADER..]) != self.crc => Err(Error::Format {
+                path: self.path.clone(),
+                reason: "changed while it was in use (written in place by another program): \
+                         the registration made from it is refused"
+                    .into(),
+            }),
+            _ => Ok(()),
+        }
+    }
+}
+
+impl Prepared {
+    /// The check of the model's bytes to run once the surface has been used (see [`Seal`]).
+    pub fn seal(&self) -> Seal {
+        self.seal.clone()
+    }
 }
 
 /// Whether `path` names a prepared model (by its extension, case-insensitive).
@@ -116,64 +162,52 @@ pub fn prepare(source_path: &Path, out: &Path) -> Result<Prepared, Error> {
         surface,
         source: payload.source,
         regions: payload.regions,
+        seal: Seal {
+            path: out.to_path_buf(),
+            bytes: None,
+            crc: 0,
+        },
     })
 }
 
-/// Reads a prepared model written by [`prepare`]: the header, then each array of the payload
-/// straight from the file into its vector, the checksum computed on the way (no copy of the
-/// whole file in memory: on this VM its 2 MB of fresh pages cost ~2 ms; docs/registration.md,
-/// *Speed*).
+/// Reads a prepared model written by [`prepare`]: the file mapped read-only, its header and
+/// checksum checked, and the surface's arrays used where they lie in it (see the module's
+/// docs on files changed while in use). A file that cannot be mapped (a pipe, say) is read into
+/// memory instead.
 pub fn read_prepared(path: &Path) -> Result<Prepared, Error> {
-    let format_error = |reason: String| Error::Format {
-        path: path.to_path_buf(),
-        reason,
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    // SAFETY: the mapping is read-only and private, and nothing in this process writes to the
+    // file. Another process could: what it wrote would show through the mapping. The checksum
+    // is checked before any byte is used and again after the registration
+    // (`Prepared::seal`), and `prepare` replaces files by renaming, never in place.
+    let mapped = unsafe { memmap2::Mmap::map(&file) };
+    let bytes = match mapped {
+        Ok(m) => Bytes::Mapped(m),
+        Err(_) => Bytes::copied(&std::fs::read(path).map_err(|e| Error::io(path, e))?),
     };
-    let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let size = file.metadata().map_err(|e| Error::io(path, e))?.len();
-    if size < HEADER as u64 {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        return parse_prepared(path, &bytes);
-    }
-    let mut header = [0u8; HEADER];
-    file.read_exact(&mut header)
-        .map_err(|e| Error::io(path, e))?;
-    let (len, crc) = check_header(&header, size - HEADER as u64).map_err(format_error)?;
-    let mut reader = Checksummed {
-        inner: std::io::BufReader::with_capacity(64 << 10, file),
-        hasher: crc32fast::Hasher::new(),
-    };
-    let payload = format::decode(&mut reader, len);
-    if payload.is_err() {
-        // The rest through the checksum too, so that a damaged file says so whatever its
-        // damage made the decoding stumble on.
-        std::io::copy(&mut reader, &mut std::io::sink()).map_err(|e| Error::io(path, e))?;
-    }
-    if reader.hasher.finalize() != crc {
-        return Err(format_error(DAMAGED.into()));
-    }
-    payload.and_then(into_prepared).map_err(format_error)
+    parse(path, Arc::new(bytes))
 }
 
 /// What a checksum mismatch says.
 const DAMAGED: &str = "checksum mismatch: the file is damaged";
 
-/// A reader that updates a CRC-32 with every byte it passes on.
-struct Checksummed<R> {
-    inner: R,
-    hasher: crc32fast::Hasher,
-}
-
-impl<R: Read> Read for Checksummed<R> {
-    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        let n = self.inner.read(buf)?;
-        self.hasher.update(&buf[..n]);
-        Ok(n)
-    }
-}
-
 /// [`read_prepared`] on bytes already read (`path` names them in errors).
 pub fn parse_prepared(path: &Path, bytes: &[u8]) -> Result<Prepared, Error> {
-    decode(bytes).map_err(|reason| Error::Format {
+    parse(path, Arc::new(Bytes::copied(bytes)))
+}
+
+fn parse(path: &Path, bytes: Arc<Bytes>) -> Result<Prepared, Error> {
+    let (payload, crc) = decode_payload(&bytes).map_err(|reason| Error::Format {
+        path: path.to_path_buf(),
+        reason,
+    })?;
+    let seal = Seal {
+        path: path.to_path_buf(),
+        // A copy in memory cannot change under the surface.
+        bytes: matches!(*bytes, Bytes::Mapped(_)).then_some(bytes),
+        crc,
+    };
+    into_prepared(payload, seal).map_err(|reason| Error::Format {
         path: path.to_path_buf(),
         reason,
     })
@@ -188,21 +222,18 @@ pub fn payload_checksum(payload: &[u8]) -> u32 {
 /// Bytes before the payload: magic, version, payload length, checksum.
 pub const HEADER_LEN: usize = HEADER;
 
-fn decode(bytes: &[u8]) -> Result<Prepared, String> {
-    into_prepared(decode_payload(bytes)?)
-}
-
-/// The header's checks and the payload, decoded but not yet checked for consistency.
-fn decode_payload(bytes: &[u8]) -> Result<Payload, String> {
-    if bytes.len() < HEADER {
+/// The header's checks and the payload, decoded but not yet checked for consistency, with the
+/// checksum it was accepted with.
+fn decode_payload(bytes: &Arc<Bytes>) -> Result<(Payload, u32), String> {
+    let file = bytes.as_slice();
+    if file.len() < HEADER {
         return Err(NOT_PREPARED.into());
     }
-    let (len, crc) = check_header(&bytes[..HEADER], (bytes.len() - HEADER) as u64)?;
-    let mut body = &bytes[HEADER..];
-    if checksum(body) != crc {
+    let (len, crc) = check_header(&file[..HEADER], (file.len() - HEADER) as u64)?;
+    if checksum(&file[HEADER..]) != crc {
         return Err(DAMAGED.into());
     }
-    format::decode(&mut body, len)
+    Ok((format::decode(bytes, len)?, crc))
 }
 
 /// What a file that is no prepared model says.
@@ -236,8 +267,8 @@ fn check_header(header: &[u8], available: u64) -> Result<(u64, u32), String> {
     Ok((len, word(20)))
 }
 
-/// The prepared model of a decoded payload, every index and number checked.
-fn into_prepared(payload: Payload) -> Result<Prepared, String> {
+/// The prepared model of a decoded payload, every length and index checked.
+fn into_prepared(payload: Payload, seal: Seal) -> Result<Prepared, String> {
     if payload
         .regions
         .as_ref()
@@ -250,6 +281,7 @@ fn into_prepared(payload: Payload) -> Result<Prepared, String> {
         surface,
         source: payload.source,
         regions: payload.regions,
+        seal,
     })
 }
 

@@ -25,6 +25,7 @@ type Tree = kiddo::kd_tree::KdTree<
     LEAF,
 >;
 const LEAF: usize = 16;
+use crate::store::Store;
 use nalgebra::{Matrix3, Point3, Vector3};
 use std::num::NonZero;
 
@@ -75,11 +76,12 @@ pub struct Closest {
     pub vertex: u32,
 }
 
-/// A [`Surface`] without its kd-tree, in plain arrays: what a prepared model stores.
+/// A [`Surface`] without its kd-tree, in plain arrays: what a prepared model stores (and,
+/// read back, views into its file's bytes).
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct SurfaceParts {
-    pub(crate) points: Vec<[f64; 3]>,
-    pub(crate) normals: Vec<[f64; 3]>,
+    pub(crate) points: Store<Point3<f64>>,
+    pub(crate) normals: Store<Vector3<f64>>,
     pub(crate) normal_source: NormalSource,
     pub(crate) spacing: f64,
     pub(crate) mesh: Option<MeshParts>,
@@ -88,29 +90,30 @@ pub(crate) struct SurfaceParts {
 /// The mesh part of [`SurfaceParts`].
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct MeshParts {
-    pub(crate) triangles: Vec<[u32; 3]>,
-    pub(crate) face_normals: Vec<[f64; 3]>,
-    pub(crate) nodes: Vec<crate::bvh::Node>,
-    pub(crate) order: Vec<u32>,
+    pub(crate) triangles: Store<[u32; 3]>,
+    pub(crate) face_normals: Store<Vector3<f64>>,
+    pub(crate) nodes: Store<crate::bvh::Node>,
+    pub(crate) order: Store<u32>,
     pub(crate) max_radius: f64,
-    pub(crate) offsets: Vec<u32>,
-    pub(crate) vertex_tris: Vec<u32>,
+    pub(crate) offsets: Store<u32>,
+    pub(crate) vertex_tris: Store<u32>,
+    pub(crate) spheres: Store<[f64; 4]>,
 }
 
 #[derive(Debug)]
 struct Mesh {
-    triangles: Vec<[u32; 3]>,
+    triangles: Store<[u32; 3]>,
     /// Unit face normals.
-    face_normals: Vec<Vector3<f64>>,
+    face_normals: Store<Vector3<f64>>,
     bvh: crate::bvh::Bvh,
     max_radius: f64,
     /// Triangles around each vertex, compressed: `vertex_tris[offsets[v]..offsets[v + 1]]`.
-    offsets: Vec<u32>,
-    vertex_tris: Vec<u32>,
+    offsets: Store<u32>,
+    vertex_tris: Store<u32>,
     /// Each triangle's bounding sphere: centroid and the largest distance from it to a corner.
     /// A triangle whose sphere is farther than the best match so far cannot beat it: skipped
     /// without the exact closest-point test (most of the triangles a query's boxes hold).
-    spheres: Vec<[f64; 4]>,
+    spheres: Store<[f64; 4]>,
 }
 
 /// The bounding sphere of every triangle (see `Mesh::spheres`).
@@ -129,16 +132,12 @@ fn bounding_spheres(points: &[Point3<f64>], triangles: &[[u32; 3]]) -> Vec<[f64;
 /// A model ready for closest-point queries.
 #[derive(Debug)]
 pub struct Surface {
-    points: Vec<Point3<f64>>,
-    normals: Vec<Vector3<f64>>,
+    points: Store<Point3<f64>>,
+    normals: Store<Vector3<f64>>,
     normal_source: NormalSource,
     tree: Tree,
     mesh: Option<Mesh>,
     spacing: f64,
-}
-
-fn as_arrays(points: &[Point3<f64>]) -> Vec<[f64; 3]> {
-    points.iter().map(|p| [p.x, p.y, p.z]).collect()
 }
 
 /// The kd-tree over `points` (a model's or a prepared model's), or why it could not be built.
@@ -179,8 +178,8 @@ impl Surface {
         };
         let n = points.len();
         let mut surface = Surface {
-            points,
-            normals: Vec::new(),
+            points: points.into(),
+            normals: Vec::new().into(),
             normal_source: NormalSource::Estimated,
             tree,
             mesh,
@@ -192,7 +191,7 @@ impl Surface {
             (_, Some(mesh)) => (mesh.vertex_normals(&surface), NormalSource::Mesh),
             _ => (surface.estimate_normals(), NormalSource::Estimated),
         };
-        surface.normals = normals;
+        surface.normals = normals.into();
         surface.normal_source = source;
         Ok(surface)
     }
@@ -200,29 +199,31 @@ impl Surface {
     /// Everything the surface computed from its model except the kd-tree (rebuilt in well
     /// under a millisecond), as a prepared model stores it ([`crate::prepared`]).
     pub(crate) fn to_parts(&self) -> SurfaceParts {
-        let arrays = |v: &[Vector3<f64>]| v.iter().map(|n| [n.x, n.y, n.z]).collect();
         SurfaceParts {
-            points: as_arrays(&self.points),
-            normals: arrays(&self.normals),
+            points: self.points.clone(),
+            normals: self.normals.clone(),
             normal_source: self.normal_source,
             spacing: self.spacing,
             mesh: self.mesh.as_ref().map(|m| {
                 let (nodes, order) = m.bvh.parts();
                 MeshParts {
                     triangles: m.triangles.clone(),
-                    face_normals: arrays(&m.face_normals),
-                    nodes: nodes.to_vec(),
-                    order: order.to_vec(),
+                    face_normals: m.face_normals.clone(),
+                    nodes: nodes.clone(),
+                    order: order.clone(),
                     max_radius: m.max_radius,
                     offsets: m.offsets.clone(),
                     vertex_tris: m.vertex_tris.clone(),
+                    spheres: m.spheres.clone(),
                 }
             }),
         }
     }
 
-    /// The surface of [`Surface::to_parts`] again, its kd-tree rebuilt. Every index and number
-    /// is checked (the parts come from a file): an error names what is inconsistent.
+    /// The surface of [`Surface::to_parts`] again, its kd-tree rebuilt and its arrays taken
+    /// as they are (a prepared model's: views into its file). Every length and index is checked
+    /// (the parts come from a file), so that no query can go out of bounds or loop: an error
+    /// names what is inconsistent. The geometry itself is the file's, sealed by its checksum.
     pub(crate) fn from_parts(p: SurfaceParts) -> Result<Surface, &'static str> {
         let n = p.points.len();
         if n < 3 {
@@ -231,18 +232,15 @@ impl Surface {
         if p.normals.len() != n {
             return Err("the normals do not match the points");
         }
-        let finite = |v: &[[f64; 3]]| v.iter().flatten().all(|x| x.is_finite());
-        if !finite(&p.points) || !finite(&p.normals) || !(p.spacing >= 0.0) {
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !finite(bytemuck::cast_slice(&p.points))
+            || !finite(bytemuck::cast_slice(&p.normals))
+            || !(p.spacing >= 0.0)
+        {
             return Err("a point, normal or the spacing is not a finite number");
         }
-        let unit = |v: &[[f64; 3]]| {
-            v.iter()
-                .all(|a| (Vector3::from(*a).norm() - 1.0).abs() < 1e-6)
-        };
-        let tree = build_tree(&p.points)?;
-        // The arrays become the surface's in place (the same layout: `collect` reuses the
-        // allocation, so no fresh pages).
-        let points: Vec<Point3<f64>> = p.points.into_iter().map(Point3::from).collect();
+        let unit = |v: &[Vector3<f64>]| v.iter().all(|a| (a.norm() - 1.0).abs() < 1e-6);
+        let tree = build_tree(bytemuck::cast_slice(&p.points))?;
         let mesh = match p.mesh {
             None => None,
             Some(m) => {
@@ -250,7 +248,10 @@ impl Surface {
                 if t == 0 || m.triangles.iter().flatten().any(|&i| i as usize >= n) {
                     return Err("a triangle refers to a missing vertex");
                 }
-                if m.face_normals.len() != t || !finite(&m.face_normals) || !unit(&m.face_normals) {
+                if m.face_normals.len() != t
+                    || !finite(bytemuck::cast_slice(&m.face_normals))
+                    || !unit(&m.face_normals)
+                {
                     return Err("the face normals do not match the triangles");
                 }
                 let offsets_ok = m.offsets.len() == n + 1
@@ -266,11 +267,14 @@ impl Surface {
                 if !(m.max_radius.is_finite() && m.max_radius > 0.0) {
                     return Err("the largest triangle radius is not a positive number");
                 }
+                if m.spheres.len() != t {
+                    return Err("the triangles' bounding spheres do not match the triangles");
+                }
                 Some(Mesh {
                     bvh: crate::bvh::Bvh::from_parts(m.nodes, m.order, t)?,
-                    spheres: bounding_spheres(&points, &m.triangles),
+                    spheres: m.spheres,
                     triangles: m.triangles,
-                    face_normals: m.face_normals.into_iter().map(Vector3::from).collect(),
+                    face_normals: m.face_normals,
                     max_radius: m.max_radius,
                     offsets: m.offsets,
                     vertex_tris: m.vertex_tris,
@@ -278,8 +282,8 @@ impl Surface {
             }
         };
         Ok(Surface {
-            points,
-            normals: p.normals.into_iter().map(Vector3::from).collect(),
+            points: p.points,
+            normals: p.normals,
             normal_source: p.normal_source,
             tree,
             mesh,
@@ -368,14 +372,15 @@ impl Surface {
         let mut best = v;
         let lo = mesh.offsets[v.vertex as usize] as usize;
         let hi = mesh.offsets[v.vertex as usize + 1] as usize;
+        let m = mesh.slices(&self.points);
         for &t in &mesh.vertex_tris[lo..hi] {
-            mesh.consider(&self.points, t, q, &mut best);
+            m.consider(t, q, &mut best);
         }
         mesh.bvh.visit(
             q,
             &mut best,
             |b| b.distance * b.distance,
-            |b, t| mesh.consider(&self.points, t, q, b),
+            |b, t| m.consider(t, q, b),
         );
         best
     }
@@ -566,12 +571,12 @@ impl Mesh {
         }
         Ok(Mesh {
             bvh: crate::bvh::Bvh::new(points, &kept),
-            spheres: bounding_spheres(points, &kept),
-            triangles: kept,
-            face_normals,
+            spheres: bounding_spheres(points, &kept).into(),
+            triangles: kept.into(),
+            face_normals: face_normals.into(),
             max_radius,
-            offsets,
-            vertex_tris,
+            offsets: offsets.into(),
+            vertex_tris: vertex_tris.into(),
         })
     }
 
@@ -579,7 +584,7 @@ impl Mesh {
     /// neighbour estimate.
     fn vertex_normals(&self, surface: &Surface) -> Vec<Vector3<f64>> {
         let mut sums = vec![Vector3::zeros(); surface.points.len()];
-        for t in &self.triangles {
+        for t in self.triangles.iter() {
             let [a, b, c] = t.map(|i| surface.points[i as usize]);
             let cross = (b - a).cross(&(c - a));
             for &i in t {
@@ -600,8 +605,31 @@ impl Mesh {
             .collect()
     }
 
+    /// The arrays a triangle search reads, as slices: taken once a query, since a prepared
+    /// model's are views into its file and each access through a view checks its bounds and
+    /// alignment again (measured: 0.2 ms of a prepared femur's outlier rounds).
     #[inline]
-    fn consider(&self, points: &[Point3<f64>], t: u32, q: &Point3<f64>, best: &mut Closest) {
+    fn slices<'a>(&'a self, points: &'a [Point3<f64>]) -> MeshSlices<'a> {
+        MeshSlices {
+            points,
+            triangles: &self.triangles,
+            face_normals: &self.face_normals,
+            spheres: &self.spheres,
+        }
+    }
+}
+
+/// See [`Mesh::slices`].
+struct MeshSlices<'a> {
+    points: &'a [Point3<f64>],
+    triangles: &'a [[u32; 3]],
+    face_normals: &'a [Vector3<f64>],
+    spheres: &'a [[f64; 4]],
+}
+
+impl MeshSlices<'_> {
+    #[inline]
+    fn consider(&self, t: u32, q: &Point3<f64>, best: &mut Closest) {
         let [gx, gy, gz, r] = self.spheres[t as usize];
         let (dx, dy, dz) = (q.x - gx, q.y - gy, q.z - gz);
         let reach = r + best.distance;
@@ -611,7 +639,7 @@ impl Mesh {
             return;
         }
         let tri = self.triangles[t as usize];
-        let [a, b, c] = tri.map(|i| points[i as usize]);
+        let [a, b, c] = tri.map(|i| self.points[i as usize]);
         let p = closest_point_on_triangle(q, &a, &b, &c);
         let d = (q - p).norm();
         if d < best.distance {

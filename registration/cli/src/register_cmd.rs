@@ -6,7 +6,7 @@ use crate::args::{JudgeArgs, PublishArgs, RegisterArgs, SpaceArg, bone_of};
 use nalgebra::{Isometry3, Point3};
 use registration::io::{read_model, read_points};
 use registration::ipc::{self, Isolation, Publisher, Stop};
-use registration::prepared::{is_prepared, read_prepared};
+use registration::prepared::{Seal, is_prepared, read_prepared};
 use registration::protocol::{Init, Registration, check_point_distances, register};
 use registration::report::{ReportContext, ResultReport, read_init, read_transform};
 use registration::surface::Surface;
@@ -32,13 +32,28 @@ impl ModelInput {
         })
     }
 
-    /// The surface, and the identity a prepared model carries (`None`: hash the file).
-    pub(crate) fn surface(self) -> Result<(Surface, Option<ModelId>), Error> {
+    /// The surface, the identity a prepared model carries (`None`: hash the file), and a
+    /// prepared model's seal, for [`unchanged_since_read`].
+    pub(crate) fn surface(self) -> Result<(Surface, Option<ModelId>, Option<Seal>), Error> {
         Ok(match self {
-            ModelInput::Prepared(p) => (p.surface, Some(p.source.model_id())),
-            ModelInput::File(m) => (Surface::from_model(m)?, None),
+            ModelInput::Prepared(p) => {
+                let seal = p.seal();
+                (p.surface, Some(p.source.model_id()), Some(seal))
+            }
+            ModelInput::File(m) => (Surface::from_model(m)?, None, None),
         })
     }
+}
+
+/// Refuses the result when the prepared model it was computed from changed in its file while
+/// in use (its arrays are the mapped file's; [`Seal`]). Returns the seconds the check took,
+/// which count as the model's loading.
+pub(crate) fn unchanged_since_read(seal: Option<&Seal>) -> Result<f64, Error> {
+    let t = Instant::now();
+    if let Some(s) = seal {
+        s.check()?;
+    }
+    Ok(t.elapsed().as_secs_f64())
 }
 
 /// The model cut down to `regions` ([`registration::io::Model::restricted_to`]; none: as
@@ -148,7 +163,7 @@ pub fn run(a: &RegisterArgs) -> Result<(), Error> {
     let load_s = t_load.elapsed().as_secs_f64();
 
     let t_surface = Instant::now();
-    let (surface, identity) = model.surface()?;
+    let (surface, identity, seal) = model.surface()?;
     let surface_s = t_surface.elapsed().as_secs_f64();
     let options = a.protocol.options(surface.has_mesh(), a.seed)?;
     let criteria = a.judge.criteria()?;
@@ -160,6 +175,7 @@ pub fn run(a: &RegisterArgs) -> Result<(), Error> {
         .map(|c| check_point_distances(&surface, c, &reg.model_from_data));
     let (target_points, targets_label) = inputs.targets(&a.judge, &surface);
     let verdict = registration::verdict::judge(&reg, checks.as_deref(), &criteria);
+    let load_s = load_s + unchanged_since_read(seal.as_ref())?;
     reg.warnings.extend(reduced);
     reg.warnings.extend(verdict.reasons.iter().cloned());
     let valid = verdict.valid;

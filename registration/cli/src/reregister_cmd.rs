@@ -4,7 +4,9 @@
 //! published through `register`'s own code path. Only a valid result is published.
 
 use crate::args::ReregisterArgs;
-use crate::register_cmd::{JudgeInputs, ModelInput, print_summary, publish, publish_bone};
+use crate::register_cmd::{
+    JudgeInputs, ModelInput, print_summary, publish, publish_bone, unchanged_since_read,
+};
 use nalgebra::Isometry3;
 use registration::Error;
 use registration::io::read_points;
@@ -43,7 +45,7 @@ pub fn run(a: &ReregisterArgs) -> Result<bool, Error> {
     let load_s = t_load.elapsed().as_secs_f64();
 
     let t_surface = Instant::now();
-    let (surface, identity) = model.surface()?;
+    let (surface, identity, seal) = model.surface()?;
     let surface_s = t_surface.elapsed().as_secs_f64();
     let mut opts = QuickOptions::new(a.protocol.options(surface.has_mesh(), a.seed)?);
     opts.max_move = a.max_move_mm / 1000.0;
@@ -64,6 +66,7 @@ pub fn run(a: &ReregisterArgs) -> Result<bool, Error> {
         .as_ref()
         .map(|c| check_point_distances(&surface, c, &rr.registration.model_from_data));
     let verdict = reregister::judge(&rr, checks.as_deref(), &criteria, target_points, &opts);
+    let load_s = load_s + unchanged_since_read(seal.as_ref())?;
     let mut reg = rr.registration.clone();
     reg.warnings.extend(verdict.reasons.iter().cloned());
     let valid = verdict.valid;

@@ -1,21 +1,29 @@
-//! The payload of a prepared model (format version 2): a small `postcard` record that names
-//! every array's length, then the arrays themselves as raw little-endian numbers, so that a
-//! reader copies each one straight from the file into its own vector. Version 1 decoded a
-//! `postcard` payload from the whole file read into memory: two fresh copies of 2 MB, and on
-//! this VM a fresh page costs ~3.5 µs to fault in (docs/registration.md, *Speed*).
+//! The payload of a prepared model (format version 3): a small `postcard` record that names
+//! every array's length, then the arrays themselves as raw little-endian numbers, each at a
+//! file offset that is a multiple of [`ALIGN`], so that a reader uses them where they lie (the
+//! file mapped, [`crate::store::Store`]). Version 2 had the same arrays packed, read into
+//! vectors of their own: on this VM fresh pages cost ~3.5 µs each (docs/registration.md,
+//! *Speed*), and a mapped file's are the page cache's.
 //!
 //! After the meta record's length (`u32`) and the record, the arrays follow in this order: the
 //! points and the normals (`[f64; 3]` each); with a mesh its triangles (`[u32; 3]`), face
-//! normals (`[f64; 3]`), hierarchy nodes (seven `u64` words each: the box's six coordinates as
-//! `f64` bits, then `start | count << 32`), triangle order, offsets and triangles around the
-//! vertices (`u32` each); the region labels (`u8`) when there are any. The lengths are the
-//! record's, checked against the payload's size before anything is allocated; their consistency
+//! normals (`[f64; 3]`), hierarchy nodes ([`Node`]'s bytes: the box's six coordinates, then its
+//! `start` and `count` as `u32`), triangle order, offsets and triangles around the vertices
+//! (`u32` each), and the triangles' bounding spheres (`[f64; 4]`); the region labels (`u8`)
+//! when there are any. An array that is not empty starts at the next multiple of [`ALIGN`]
+//! (zero bytes between), and the payload ends where the last one does. The lengths are the
+//! record's, checked against the payload's size before any array is used; their consistency
 //! with each other is [`crate::surface::Surface::from_parts`]'s to check.
 
-use super::{Payload, Source};
+use super::{HEADER, Payload, Source};
 use crate::bvh::Node;
+use crate::store::{Bytes, Store};
 use crate::surface::{MeshParts, NormalSource, SurfaceParts};
-use std::io::Read;
+use std::sync::Arc;
+
+/// Every array starts at a file offset that is a multiple of this (a cache line; more than any
+/// element's alignment).
+const ALIGN: u64 = 64;
 
 /// What the arrays after the record hold: every length, and the numbers that are not arrays.
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -38,37 +46,51 @@ struct MeshMeta {
     order: u64,
     offsets: u64,
     vertex_tris: u64,
+    spheres: u64,
 }
 
 /// Why a big-endian build neither writes nor reads prepared models.
 const LITTLE_ENDIAN_ONLY: &str = "prepared models are little-endian; this build is big-endian";
+
+/// The arrays, in file order.
+const ARRAYS: usize = 10;
 
 /// Bytes of one element of type `T` in the file (its arrays are `T`'s bytes as they are).
 fn bytes_of<T>() -> u64 {
     std::mem::size_of::<T>() as u64
 }
 
-fn node_words(n: &Node) -> [u64; 7] {
-    let [a, b, c] = n.lo.map(f64::to_bits);
-    let [d, e, f] = n.hi.map(f64::to_bits);
+/// Each array's length and element size, in file order.
+fn arrays(meta: &Meta) -> [(u64, u64); ARRAYS] {
+    let m = meta.mesh.as_ref();
+    let mesh = |f: fn(&MeshMeta) -> u64| m.map_or(0, f);
     [
-        a,
-        b,
-        c,
-        d,
-        e,
-        f,
-        u64::from(n.start) | u64::from(n.count) << 32,
+        (meta.points, bytes_of::<[f64; 3]>()),
+        (meta.normals, bytes_of::<[f64; 3]>()),
+        (mesh(|m| m.triangles), bytes_of::<[u32; 3]>()),
+        (mesh(|m| m.face_normals), bytes_of::<[f64; 3]>()),
+        (mesh(|m| m.nodes), bytes_of::<Node>()),
+        (mesh(|m| m.order), bytes_of::<u32>()),
+        (mesh(|m| m.offsets), bytes_of::<u32>()),
+        (mesh(|m| m.vertex_tris), bytes_of::<u32>()),
+        (mesh(|m| m.spheres), bytes_of::<[f64; 4]>()),
+        (meta.regions.unwrap_or(0), bytes_of::<u8>()),
     ]
 }
 
-fn node_of(w: [u64; 7]) -> Node {
-    Node {
-        lo: [w[0], w[1], w[2]].map(f64::from_bits),
-        hi: [w[3], w[4], w[5]].map(f64::from_bits),
-        start: w[6] as u32,
-        count: (w[6] >> 32) as u32,
+/// Where each array starts in the file, and where the last one ends, for a record of
+/// `meta_len` bytes (`None` beyond 2⁶⁴).
+fn layout(meta_len: u64, arrays: &[(u64, u64); ARRAYS]) -> Option<([u64; ARRAYS], u64)> {
+    let mut at = (HEADER as u64).checked_add(4)?.checked_add(meta_len)?;
+    let mut offsets = [0; ARRAYS];
+    for (o, &(n, size)) in offsets.iter_mut().zip(arrays) {
+        if n > 0 {
+            at = at.checked_next_multiple_of(ALIGN)?;
+        }
+        *o = at;
+        at = n.checked_mul(size)?.checked_add(at)?;
     }
+    Some((offsets, at))
 }
 
 /// The payload's bytes (what the header's length and checksum cover).
@@ -92,90 +114,94 @@ pub(super) fn encode(p: &Payload) -> Result<Vec<u8>, String> {
             order: len(m.order.len()),
             offsets: len(m.offsets.len()),
             vertex_tris: len(m.vertex_tris.len()),
+            spheres: len(m.spheres.len()),
         }),
         regions: p.regions.as_ref().map(|r| len(r.len())),
     };
-    let meta = postcard::to_stdvec(&meta).map_err(|e| e.to_string())?;
-    let mut body = Vec::new();
-    body.extend_from_slice(&(meta.len() as u32).to_le_bytes());
-    body.extend_from_slice(&meta);
-    body.extend_from_slice(bytemuck::cast_slice(&s.points));
-    body.extend_from_slice(bytemuck::cast_slice(&s.normals));
-    if let Some(m) = &s.mesh {
-        let nodes: Vec<[u64; 7]> = m.nodes.iter().map(node_words).collect();
-        body.extend_from_slice(bytemuck::cast_slice(&m.triangles));
-        body.extend_from_slice(bytemuck::cast_slice(&m.face_normals));
-        body.extend_from_slice(bytemuck::cast_slice(&nodes));
-        body.extend_from_slice(bytemuck::cast_slice(&m.order));
-        body.extend_from_slice(bytemuck::cast_slice(&m.offsets));
-        body.extend_from_slice(bytemuck::cast_slice(&m.vertex_tris));
+    let record = postcard::to_stdvec(&meta).map_err(|e| e.to_string())?;
+    let (offsets, end) = layout(len(record.len()), &arrays(&meta)).ok_or("too large")?;
+    let mut chunks: Vec<&[u8]> = vec![
+        bytemuck::cast_slice(&s.points),
+        bytemuck::cast_slice(&s.normals),
+    ];
+    match &s.mesh {
+        Some(m) => chunks.extend([
+            bytemuck::cast_slice(&m.triangles),
+            bytemuck::cast_slice(&m.face_normals),
+            bytemuck::cast_slice(&m.nodes),
+            bytemuck::cast_slice(&m.order),
+            bytemuck::cast_slice(&m.offsets),
+            bytemuck::cast_slice(&m.vertex_tris),
+            bytemuck::cast_slice(&m.spheres),
+        ]),
+        None => chunks.extend([&[][..]; 7]),
     }
-    if let Some(r) = &p.regions {
-        body.extend_from_slice(r);
+    chunks.push(p.regions.as_deref().unwrap_or_default());
+    // Offsets count from the file's start; the payload follows the header.
+    let mut body = Vec::with_capacity((end - HEADER as u64) as usize);
+    body.extend_from_slice(&(record.len() as u32).to_le_bytes());
+    body.extend_from_slice(&record);
+    for (chunk, &at) in chunks.iter().zip(&offsets) {
+        body.resize((at - HEADER as u64) as usize, 0);
+        body.extend_from_slice(chunk);
     }
     Ok(body)
 }
 
-/// Reads a payload of `len` bytes from `r`: the record, its lengths checked against `len`,
-/// then each array straight into its vector.
-pub(super) fn decode(r: &mut impl Read, len: u64) -> Result<Payload, String> {
+/// The payload of `bytes` (a whole file, its header and checksum already checked, whose payload
+/// is `len` bytes): the record, its lengths checked against `len`, then each array as a view
+/// into `bytes`.
+pub(super) fn decode(bytes: &Arc<Bytes>, len: u64) -> Result<Payload, String> {
     if cfg!(target_endian = "big") {
         return Err(LITTLE_ENDIAN_ONLY.into());
     }
-    let short = |e: std::io::Error| format!("payload: {e}");
-    let mut word = [0u8; 4];
-    r.read_exact(&mut word).map_err(short)?;
-    let meta_len = u64::from(u32::from_le_bytes(word));
+    let file = bytes.as_slice();
+    let short = "payload: failed to fill whole buffer";
+    let word = file.get(HEADER..HEADER + 4).ok_or(short)?;
+    let meta_len = u64::from(u32::from_le_bytes([word[0], word[1], word[2], word[3]]));
     if meta_len > len.saturating_sub(4) {
         return Err("payload: its record is longer than the payload".into());
     }
-    let mut meta = vec![0u8; meta_len as usize];
-    r.read_exact(&mut meta).map_err(short)?;
-    let meta: Meta = postcard::from_bytes(&meta).map_err(|e| format!("payload: {e}"))?;
-    let m = meta.mesh.as_ref();
-    // Each array's length and element size, as read below.
-    let arrays = [
-        (meta.points, bytes_of::<[f64; 3]>()),
-        (meta.normals, bytes_of::<[f64; 3]>()),
-        (m.map_or(0, |m| m.triangles), bytes_of::<[u32; 3]>()),
-        (m.map_or(0, |m| m.face_normals), bytes_of::<[f64; 3]>()),
-        (m.map_or(0, |m| m.nodes), bytes_of::<[u64; 7]>()),
-        (m.map_or(0, |m| m.order), bytes_of::<u32>()),
-        (m.map_or(0, |m| m.offsets), bytes_of::<u32>()),
-        (m.map_or(0, |m| m.vertex_tris), bytes_of::<u32>()),
-        (meta.regions.unwrap_or(0), bytes_of::<u8>()),
-    ];
-    let size = arrays.iter().try_fold(4 + meta_len, |acc, &(n, b)| {
-        n.checked_mul(b)?.checked_add(acc)
-    });
-    if size != Some(len) {
+    let record = &file[HEADER + 4..HEADER + 4 + meta_len as usize];
+    let meta: Meta = postcard::from_bytes(record).map_err(|e| format!("payload: {e}"))?;
+    let arrays = arrays(&meta);
+    let placed = layout(meta_len, &arrays);
+    let want = HEADER as u64 + len;
+    let Some((offsets, _)) = placed.filter(|&(_, end)| end == want) else {
         return Err(format!(
             "payload: its record's array lengths need {} bytes, the payload has {len}",
-            size.map_or("more than 2^64".to_string(), |s| s.to_string())
+            placed.map_or("more than 2^64".to_string(), |(_, e)| (e - HEADER as u64)
+                .to_string())
         ));
+    };
+    // Every array fits the file (the layout ends at its end) and is aligned (the offsets are
+    // multiples of `ALIGN`; the bytes are mapped or 8-byte aligned).
+    let mut k = 0;
+    let mut next = || {
+        let i = k;
+        k += 1;
+        (offsets[i] as usize, arrays[i].0 as usize)
+    };
+    fn view<T: bytemuck::Pod>(b: &Arc<Bytes>, (at, n): (usize, usize)) -> Result<Store<T>, String> {
+        Store::view(b, at, n).ok_or_else(|| "payload: an array is not aligned".to_string())
     }
-    // Every length fits the payload, so no vector below is larger than the file.
-    let points = array::<[f64; 3]>(r, meta.points)?;
-    let normals = array::<[f64; 3]>(r, meta.normals)?;
+    let points = view(bytes, next())?;
+    let normals = view(bytes, next())?;
     let mesh = match meta.mesh {
         None => None,
         Some(mm) => Some(MeshParts {
-            triangles: array::<[u32; 3]>(r, mm.triangles)?,
-            face_normals: array::<[f64; 3]>(r, mm.face_normals)?,
-            nodes: array::<[u64; 7]>(r, mm.nodes)?
-                .into_iter()
-                .map(node_of)
-                .collect(),
-            order: array::<u32>(r, mm.order)?,
+            triangles: view(bytes, next())?,
+            face_normals: view(bytes, next())?,
+            nodes: view(bytes, next())?,
+            order: view(bytes, next())?,
+            offsets: view(bytes, next())?,
+            vertex_tris: view(bytes, next())?,
+            spheres: view(bytes, next())?,
             max_radius: mm.max_radius,
-            offsets: array::<u32>(r, mm.offsets)?,
-            vertex_tris: array::<u32>(r, mm.vertex_tris)?,
         }),
     };
-    let regions = match meta.regions {
-        None => None,
-        Some(n) => Some(array::<u8>(r, n)?),
-    };
+    let (at, n) = (offsets[ARRAYS - 1] as usize, arrays[ARRAYS - 1].0 as usize);
+    let regions = meta.regions.map(|_| file[at..at + n].to_vec());
     Ok(Payload {
         source: meta.source,
         surface: SurfaceParts {
@@ -187,13 +213,4 @@ pub(super) fn decode(r: &mut impl Read, len: u64) -> Result<Payload, String> {
         },
         regions,
     })
-}
-
-/// `n` elements of `T` read from `r` into a vector of their own (zeroed, then filled in place:
-/// the reader's bytes land in the vector's pages, with no buffer between).
-fn array<T: bytemuck::Pod>(r: &mut impl Read, n: u64) -> Result<Vec<T>, String> {
-    let mut v = vec![T::zeroed(); n as usize];
-    r.read_exact(bytemuck::cast_slice_mut(&mut v))
-        .map_err(|e| format!("payload: {e}"))?;
-    Ok(v)
 }

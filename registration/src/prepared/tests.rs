@@ -6,6 +6,7 @@ use crate::surface::Matching;
 use nalgebra::Point3;
 use rand::{RngExt, SeedableRng};
 use std::path::PathBuf;
+use std::sync::Arc;
 
 fn bones(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -75,7 +76,7 @@ fn prepared_bytes() -> Vec<u8> {
 /// between such a file and the queries.
 fn forged(f: impl FnOnce(&mut Payload)) -> Vec<u8> {
     let bytes = prepared_bytes();
-    let mut p = decode_payload(&bytes).unwrap();
+    let (mut p, _) = decode_payload(&Arc::new(Bytes::copied(&bytes))).unwrap();
     f(&mut p);
     let body = format::encode(&p).unwrap();
     let mut file = bytes[..12].to_vec();
@@ -93,8 +94,16 @@ fn the_checksum_is_crc_32_iso_hdlc() {
     assert_eq!(payload_checksum(b""), 0);
 }
 
-/// Why `bytes` are refused, by [`decode`]; [`read_prepared`], which reads a file its own way
-/// (array by array, the checksum on the way), must refuse them for the same reason.
+/// [`parse_prepared`]'s verdict on `bytes` (copied into memory), the reason alone.
+fn decode(bytes: &[u8]) -> Result<Prepared, String> {
+    parse_prepared(Path::new("bytes"), bytes).map_err(|e| match e {
+        Error::Format { reason, .. } => reason,
+        e => e.to_string(),
+    })
+}
+
+/// Why `bytes` are refused, by [`decode`]; [`read_prepared`], which maps the file, must refuse
+/// them for the same reason.
 fn refused(bytes: &[u8]) -> String {
     let reason = match decode(bytes) {
         Ok(_) => panic!("accepted"),
@@ -143,33 +152,43 @@ fn inconsistent_surfaces_with_a_valid_checksum_are_refused() {
     let cases: Vec<(&str, Forgery)> = vec![
         (
             "missing vertex",
-            Box::new(|p| p.surface.mesh.as_mut().unwrap().triangles[5][1] = u32::MAX),
+            Box::new(|p| p.surface.mesh.as_mut().unwrap().triangles.to_mut()[5][1] = u32::MAX),
         ),
         (
             "normals",
             Box::new(|p| {
-                p.surface.normals.pop();
+                p.surface.normals.to_mut().pop();
             }),
         ),
-        ("finite", Box::new(|p| p.surface.points[3][2] = f64::NAN)),
+        (
+            "finite",
+            Box::new(|p| p.surface.points.to_mut()[3].z = f64::NAN),
+        ),
         (
             "around the vertices",
             Box::new(|p| {
-                p.surface.mesh.as_mut().unwrap().vertex_tris[0] = u32::MAX;
+                p.surface.mesh.as_mut().unwrap().vertex_tris.to_mut()[0] = u32::MAX;
             }),
         ),
         (
             "hierarchy",
             Box::new(|p| {
                 let m = p.surface.mesh.as_mut().unwrap();
-                m.nodes[0].start = 0;
-                m.nodes[0].count = 0;
+                let n = &mut m.nodes.to_mut()[0];
+                n.start = 0;
+                n.count = 0;
             }),
         ),
         (
             "hierarchy",
             Box::new(|p| {
-                p.surface.mesh.as_mut().unwrap().order.pop();
+                p.surface.mesh.as_mut().unwrap().order.to_mut().pop();
+            }),
+        ),
+        (
+            "bounding spheres",
+            Box::new(|p| {
+                p.surface.mesh.as_mut().unwrap().spheres.to_mut().pop();
             }),
         ),
         ("region", Box::new(|p| p.regions = Some(vec![1, 2, 3]))),
@@ -178,4 +197,68 @@ fn inconsistent_surfaces_with_a_valid_checksum_are_refused() {
         let e = refused(&forged(f));
         assert!(e.contains(want), "{want}: {e}");
     }
+}
+
+/// The arrays a registration reads lie in the mapped file: a program that writes into it while
+/// it is in use changes them, and the seal's second look at the checksum refuses the result.
+#[test]
+fn a_prepared_model_written_in_place_while_in_use_fails_its_seal() {
+    use std::io::{Seek, SeekFrom, Write};
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("tibia.tkam");
+    prepare(&bones("tibia.stl"), &out).unwrap();
+    let read = read_prepared(&out).unwrap();
+    let seal = read.seal();
+    assert!(seal.check().is_ok());
+    let before = read.surface.points()[100];
+    // The 100th point's x, in place (the points are the first array).
+    let len = std::fs::metadata(&out).unwrap().len();
+    let bytes = std::fs::read(&out).unwrap();
+    let at = (0..len as usize - 8)
+        .step_by(8)
+        .find(|&i| bytes[i..i + 8] == before.x.to_le_bytes())
+        .unwrap();
+    let mut f = std::fs::OpenOptions::new().write(true).open(&out).unwrap();
+    f.seek(SeekFrom::Start(at as u64)).unwrap();
+    f.write_all(&(before.x + 0.01).to_le_bytes()).unwrap();
+    f.sync_all().unwrap();
+    drop(f);
+    assert_eq!(
+        read.surface.points()[100].x,
+        before.x + 0.01,
+        "the mapping shows the write"
+    );
+    let e = seal.check().unwrap_err().to_string();
+    assert!(
+        e.contains("changed while it was in use") && e.contains("tibia.tkam"),
+        "{e}"
+    );
+    // A copy in memory has nothing to change under it.
+    let copy = parse_prepared(&out, &bytes).unwrap();
+    std::fs::write(&out, b"gone").unwrap();
+    assert!(copy.seal().check().is_ok());
+}
+
+/// Each array starts at a multiple of 64 bytes from the file's start, so that views of a mapped
+/// file (page-aligned) or of its aligned copy are aligned for their elements.
+#[test]
+fn every_array_of_a_prepared_model_lies_aligned_in_its_file() {
+    let file = Arc::new(Bytes::copied(&prepared_bytes()));
+    let (p, _) = decode_payload(&file).unwrap();
+    let m = p.surface.mesh.as_ref().unwrap();
+    let start = file.as_slice().as_ptr() as usize;
+    let offsets = [
+        p.surface.points.as_ptr() as usize,
+        p.surface.normals.as_ptr() as usize,
+        m.triangles.as_ptr() as usize,
+        m.face_normals.as_ptr() as usize,
+        m.nodes.as_ptr() as usize,
+        m.order.as_ptr() as usize,
+        m.offsets.as_ptr() as usize,
+        m.vertex_tris.as_ptr() as usize,
+        m.spheres.as_ptr() as usize,
+    ]
+    .map(|a| a - start);
+    assert!(offsets.iter().all(|o| o % 64 == 0), "{offsets:?}");
+    assert!(offsets.windows(2).all(|w| w[0] < w[1]), "{offsets:?}");
 }
