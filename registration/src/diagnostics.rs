@@ -239,9 +239,25 @@ fn invert_spd(h: &Matrix6<f64>) -> Option<Matrix6<f64>> {
     Some(eig.eigenvectors * d * eig.eigenvectors.transpose())
 }
 
-/// The skew matrix `[v]×` with `[v]× w = v × w`.
-fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+/// The predicted TRE at a target `r` as `√(c + l·d + dᵀ Q d)`, `d = r − centre`
+/// ([`Diagnostics::tre_form`]): a dozen operations a target where the matrix form took ~160.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TreForm {
+    centre: Point3<f64>,
+    quadratic: Matrix3<f64>,
+    linear: Vector3<f64>,
+    constant: f64,
+}
+
+impl TreForm {
+    /// The predicted TRE at `r` (model frame), metres.
+    #[inline]
+    pub fn at(&self, r: &Point3<f64>) -> f64 {
+        let d = r - self.centre;
+        (self.constant + self.linear.dot(&d) + d.dot(&(self.quadratic * d)))
+            .max(0.0)
+            .sqrt()
+    }
 }
 
 impl Diagnostics {
@@ -258,23 +274,44 @@ impl Diagnostics {
     /// Predicted target registration error at `r` (model frame), metres; infinite when a
     /// direction is free.
     pub fn predicted_tre(&self, r: &Point3<f64>) -> f64 {
-        let Some(cov) = &self.covariance else {
-            return f64::INFINITY;
-        };
-        let mut a = nalgebra::Matrix3x6::<f64>::zeros();
-        a.fixed_view_mut::<3, 3>(0, 0)
-            .copy_from(&(-skew(&(r - self.centre))));
-        a.fixed_view_mut::<3, 3>(0, 3)
-            .copy_from(&Matrix3::identity());
-        (a * cov * a.transpose()).trace().max(0.0).sqrt()
+        self.tre_form().map_or(f64::INFINITY, |f| f.at(r))
+    }
+
+    /// The predicted TRE as a quadratic form of the target's position, or `None` when a
+    /// direction is free: what [`Diagnostics::predicted_tre`] evaluates, set up once for many
+    /// targets (the report asks it of every model vertex).
+    pub fn tre_form(&self) -> Option<TreForm> {
+        let c = self.covariance.as_ref()?;
+        // The displacement at r of the error x = (ω, t) about the centre is A x with
+        // A = [−[d]×  I], d = r − centre, and TRE² = tr(A C Aᵀ). With C's blocks Cωω, Cωt, Ctt:
+        // tr([d]× Cωω [d]×ᵀ) = dᵀ (tr(Cωω) I − Cωω) d, the cross terms −2 tr([d]× Cωt) = −2 w·d
+        // with w the axial vector of Cωt − Cωtᵀ, and tr(Ctt).
+        let rr = c.fixed_view::<3, 3>(0, 0);
+        let rt = c.fixed_view::<3, 3>(0, 3);
+        let quadratic = Matrix3::identity() * rr.trace() - rr;
+        let axial = Vector3::new(
+            rt[(1, 2)] - rt[(2, 1)],
+            rt[(2, 0)] - rt[(0, 2)],
+            rt[(0, 1)] - rt[(1, 0)],
+        );
+        Some(TreForm {
+            centre: self.centre,
+            quadratic,
+            linear: axial * -2.0,
+            constant: c.fixed_view::<3, 3>(3, 3).trace(),
+        })
     }
 
     /// Largest predicted TRE over `targets`, metres (0 for none).
     pub fn max_predicted_tre(&self, targets: &[Point3<f64>]) -> f64 {
-        targets
-            .iter()
-            .map(|r| self.predicted_tre(r))
-            .fold(0.0, f64::max)
+        let Some(f) = self.tre_form() else {
+            return if targets.is_empty() {
+                0.0
+            } else {
+                f64::INFINITY
+            };
+        };
+        targets.iter().map(|r| f.at(r)).fold(0.0, f64::max)
     }
 
     /// Standard deviations of the rotation about x, y, z (rad) and of the translation along
@@ -435,5 +472,35 @@ mod tests {
         assert!((at - (1e-8f64 + 2.5e-9).sqrt()).abs() < 1e-12, "{at}");
         // Along x the rotation about x does nothing.
         assert!((d.predicted_tre(&Point3::new(0.05, 0.0, 0.0)) - 1e-4).abs() < 1e-12);
+    }
+
+    /// The quadratic form gives what the matrix form `√tr(A C Aᵀ)`, `A = [−[d]× I]`, gives.
+    #[test]
+    fn the_predicted_tre_form_is_the_matrix_form() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let skew = |v: &Vector3<f64>| Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0);
+        for _ in 0..200 {
+            let b = Matrix6::<f64>::from_fn(|_, _| rng.random_range(-1e-3..1e-3));
+            let centre = Point3::new(rng.random_range(-0.1..0.1), 0.02, -0.03);
+            let mut d = analyse_matched(&[], &[], None);
+            d.covariance = Some(b * b.transpose());
+            d.centre = centre;
+            for _ in 0..20 {
+                let r = Point3::new(
+                    rng.random_range(-0.2..0.2),
+                    rng.random_range(-0.2..0.2),
+                    rng.random_range(-0.2..0.2),
+                );
+                let mut a = nalgebra::Matrix3x6::<f64>::zeros();
+                a.fixed_view_mut::<3, 3>(0, 0)
+                    .copy_from(&(-skew(&(r - centre))));
+                a.fixed_view_mut::<3, 3>(0, 3)
+                    .copy_from(&Matrix3::identity());
+                let want = (a * b * b.transpose() * a.transpose()).trace().sqrt();
+                let got = d.predicted_tre(&r);
+                assert!((got - want).abs() <= 1e-12 * want, "{got} {want}");
+            }
+        }
     }
 }

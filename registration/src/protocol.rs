@@ -261,14 +261,6 @@ fn icp_with_restarts(
     (best, restarts, iterations)
 }
 
-/// Each point's distance to the model surface at `t` (see [`Surface::distance_to_surface`]:
-/// exact on a mesh, so a point beyond a cropped model's edge is as far as it is).
-fn distances(surface: &Surface, data: &[Point3<f64>], t: &Isometry3<f64>) -> Vec<f64> {
-    data.iter()
-        .map(|d| surface.distance_to_surface(&(t * d)))
-        .collect()
-}
-
 /// What the protocol asks of every point at one pose (see [`at_pose`]).
 struct AtPose {
     /// The match by the protocol's matching ([`Surface::closest`]).
@@ -417,6 +409,16 @@ pub fn register(
     let mut changed = false;
     for _ in 0..opts.outlier_rounds {
         let threshold = (opts.outlier_k * rms_of(&d, &mask)).max(opts.outlier_floor);
+        // The points the last round left out have no distance yet (NaN): now that the threshold
+        // is known, each needs it only if it is within the threshold.
+        for (x, p) in d.iter_mut().zip(data) {
+            if x.is_nan() {
+                let q = best.model_from_data * p;
+                *x = surface
+                    .distance_to_surface_within(&q, threshold)
+                    .unwrap_or(f64::INFINITY);
+            }
+        }
         let next: Vec<bool> = d.iter().map(|&x| x <= threshold).collect();
         if next == mask {
             break;
@@ -435,7 +437,19 @@ pub fn register(
         iterations += again.iterations;
         best = again;
         changed = true;
-        d = distances(surface, data, &best.model_from_data);
+        // Exact for the inliers (the next threshold is their RMS); the others are filled in
+        // above against it.
+        d = data
+            .iter()
+            .zip(&mask)
+            .map(|(p, &m)| {
+                if m {
+                    surface.distance_to_surface(&(best.model_from_data * p))
+                } else {
+                    f64::NAN
+                }
+            })
+            .collect();
     }
     match opts.restarts {
         Restarts::Paper if changed => {

@@ -309,7 +309,10 @@ impl ResultReport {
     pub fn new(r: &Registration, ctx: &ReportContext<'_>) -> ResultReport {
         let t0 = std::time::Instant::now();
         let diag = &r.diagnostics;
-        let at_targets: Vec<f64> = ctx.targets.iter().map(|p| diag.predicted_tre(p)).collect();
+        let at_targets: Vec<f64> = match diag.tre_form() {
+            Some(f) => ctx.targets.iter().map(|p| f.at(p)).collect(),
+            None => vec![f64::INFINITY; ctx.targets.len()],
+        };
         let max = at_targets.iter().copied().fold(0.0, f64::max);
         let (rot_sd, tr_sd) = diag.standard_deviations();
         let centre = diag.centre;

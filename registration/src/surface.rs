@@ -439,6 +439,30 @@ impl Surface {
         self.signed_distance_to_surface(q).abs()
     }
 
+    /// [`Surface::distance_to_surface`] when it is at most `limit` (metres), `None` when it is
+    /// farther. On a mesh a query farther than `limit` from every vertex searches only the
+    /// boxes within `limit` of it: what the outlier rule asks of a point 2–9 mm off, where the
+    /// exact search visits many boxes (5–10 µs against ~1.4 µs near the surface). The same
+    /// distance as [`Surface::distance_to_surface`] whenever it is returned.
+    pub fn distance_to_surface_within(&self, q: &Point3<f64>, limit: f64) -> Option<f64> {
+        let v = self.closest_vertex(q);
+        let d = match &self.mesh {
+            None => self.signed_point_set_distance(q, &v).abs(),
+            // The nearest vertex is within the limit, so the exact distance is too.
+            Some(_) if v.distance <= limit => self.refine_on_triangles(q, v).distance,
+            // Only a triangle within the limit can answer: the search starts bounded by it (a
+            // hair beyond, so that a distance of exactly `limit` is found too).
+            Some(_) => {
+                let reach = Closest {
+                    distance: limit * (1.0 + 1e-9) + 1e-15,
+                    ..v
+                };
+                self.refine_on_triangles(q, reach).distance
+            }
+        };
+        (d <= limit).then_some(d)
+    }
+
     /// [`Surface::distance_to_surface`] with a sign: positive outside (along the outward
     /// normal), negative inside. Needs outward normals: the file's, a consistently wound mesh's,
     /// or estimated ones (oriented away from the model's centroid, reliable on convex parts).
@@ -789,6 +813,39 @@ mod tests {
             let fast = s.closest_on_triangles(&q).distance;
             assert!((brute - fast).abs() < 1e-12, "{brute} vs {fast}");
         }
+    }
+
+    /// The bounded distance is the distance whenever it is within the limit and `None` when it
+    /// is not, on a mesh (where it searches differently beyond the nearest vertex) and on a point
+    /// set; limits from far below to far above the distance, and exactly at it.
+    #[test]
+    fn the_bounded_distance_is_the_distance_within_its_limit_and_none_beyond() {
+        use rand::{RngExt, SeedableRng};
+        let mut point_set = bumpy();
+        point_set.triangles = None;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut found = [0usize; 2];
+        for m in [bumpy(), point_set] {
+            let s = Surface::new(&m).unwrap();
+            for _ in 0..400 {
+                let q = Point3::new(
+                    rng.random_range(-0.004..0.032),
+                    rng.random_range(-0.004..0.032),
+                    rng.random_range(-0.012..0.012),
+                );
+                let d = s.distance_to_surface(&q);
+                for limit in [0.0, d * 0.5, d * 0.999, d, d * 1.001, d * 2.0, 1.0] {
+                    let got = s.distance_to_surface_within(&q, limit);
+                    if d <= limit {
+                        assert_eq!(got, Some(d), "limit {limit}, distance {d}");
+                        found[usize::from(s.has_mesh())] += 1;
+                    } else {
+                        assert_eq!(got, None, "limit {limit}, distance {d}");
+                    }
+                }
+            }
+        }
+        assert!(found.iter().all(|&n| n > 1000), "{found:?}");
     }
 
     #[test]
