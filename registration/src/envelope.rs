@@ -204,13 +204,16 @@ fn em(
     let mut residuals = vec![0.0; n];
     let mut normals = vec![nalgebra::Vector3::zeros(); n];
     let mut moved = vec![Point3::origin(); n];
-    let match_all = |t: &Isometry3<f64>,
-                     residuals: &mut [f64],
-                     normals: &mut [nalgebra::Vector3<f64>],
-                     moved: &mut [Point3<f64>]| {
+    // Each point's last triangle query (`Surface::closest_hinted`): the pose moves little
+    // between matchings.
+    let mut hints = vec![crate::surface::Hint::default(); n];
+    let mut match_all = |t: &Isometry3<f64>,
+                         residuals: &mut [f64],
+                         normals: &mut [nalgebra::Vector3<f64>],
+                         moved: &mut [Point3<f64>]| {
         for (i, d) in data.iter().enumerate() {
             let p = t * d;
-            let c = surface.closest(&p, matching);
+            let c = surface.closest_hinted(&p, matching, &mut hints[i]);
             residuals[i] = (p - c.point).dot(&c.normal);
             normals[i] = c.normal;
             moved[i] = p;

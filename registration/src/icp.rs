@@ -4,10 +4,11 @@
 //!
 //! Two step metrics: point-to-point (the paper's; the SVD fit of [`crate::geometry`]) and
 //! point-to-plane (Chen & Medioni; one linearised 6×6 solve per iteration, the rotation rebuilt
-//! exactly from its axis-angle vector). The loop allocates nothing.
+//! exactly from its axis-angle vector). The loop allocates nothing (a run allocates its points'
+//! hints once, `Surface::closest_hinted`).
 
 use crate::geometry::RigidFitAccumulator;
-use crate::surface::{Matching, Surface};
+use crate::surface::{Closest, Hint, Matching, Surface};
 use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
 
 /// The quantity each ICP step minimises.
@@ -108,11 +109,16 @@ pub fn icp(
         iterations: 0,
         converged: false,
     };
+    // Each point's last triangle query: from the second iteration on, most are answered
+    // without a search (`Surface::closest_hinted`).
+    let mut hints = vec![Hint::default(); data.len()];
     loop {
+        let mut closest =
+            |i: usize, p: &Point3<f64>| surface.closest_hinted(p, opts.matching, &mut hints[i]);
         let (rms, step) = match opts.metric {
-            Metric::PointToPoint => point_to_point_step(surface, data, &t, opts.matching),
+            Metric::PointToPoint => point_to_point_step(data, &t, &mut closest),
             Metric::PointToPlane => {
-                point_to_plane_step(surface, data, &t, &(t * data_centroid), opts.matching)
+                point_to_plane_step(data, &t, &(t * data_centroid), &mut closest)
             }
         };
         if rms < best.rms {
@@ -144,31 +150,34 @@ pub fn step(
     t: &Isometry3<f64>,
     opts: &IcpOptions,
 ) -> (f64, Option<Isometry3<f64>>) {
+    let mut closest = |_: usize, p: &Point3<f64>| surface.closest(p, opts.matching);
     match opts.metric {
-        Metric::PointToPoint => point_to_point_step(surface, data, t, opts.matching),
+        Metric::PointToPoint => point_to_point_step(data, t, &mut closest),
         Metric::PointToPlane => {
             let c = t * crate::geometry::centroid(data);
-            point_to_plane_step(surface, data, t, &c, opts.matching)
+            point_to_plane_step(data, t, &c, &mut closest)
         }
     }
 }
 
+/// The match of data point `i` moved to `p` (`Surface::closest`, or its hinted form).
+type MatchPoint<'a> = dyn FnMut(usize, &Point3<f64>) -> Closest + 'a;
+
 /// Matches every point at `t`; returns the RMS there and the point-to-point step.
 #[inline]
 fn point_to_point_step(
-    surface: &Surface,
     data: &[Point3<f64>],
     t: &Isometry3<f64>,
-    matching: Matching,
+    closest: &mut MatchPoint<'_>,
 ) -> (f64, Option<Isometry3<f64>>) {
     let Some(first) = data.first() else {
         return (0.0, None);
     };
     let mut acc = RigidFitAccumulator::new(t * first);
     let mut sum = 0.0;
-    for d in data {
+    for (i, d) in data.iter().enumerate() {
         let p = t * d;
-        let c = surface.closest(&p, matching);
+        let c = closest(i, &p);
         sum += c.distance * c.distance;
         acc.add(&p, &c.point);
     }
@@ -179,18 +188,17 @@ fn point_to_point_step(
 /// about `center` (the moved data centroid, for conditioning).
 #[inline]
 fn point_to_plane_step(
-    surface: &Surface,
     data: &[Point3<f64>],
     t: &Isometry3<f64>,
     center: &Point3<f64>,
-    matching: Matching,
+    closest: &mut MatchPoint<'_>,
 ) -> (f64, Option<Isometry3<f64>>) {
     let mut jtj = Matrix6::<f64>::zeros();
     let mut jtr = Vector6::<f64>::zeros();
     let mut sum = 0.0;
-    for d in data {
+    for (i, d) in data.iter().enumerate() {
         let p = t * d;
-        let c = surface.closest(&p, matching);
+        let c = closest(i, &p);
         let n = c.normal;
         let r = (p - c.point).dot(&n);
         sum += r * r;

@@ -76,6 +76,25 @@ pub struct Closest {
     pub vertex: u32,
 }
 
+/// What an exact triangle query leaves for the next query of the same data point (ICP's next
+/// iteration, a few micrometres away): its closest triangle, and a distance below which no other
+/// triangle comes. From there [`Surface::closest_hinted`] answers exactly without searching the
+/// hierarchy while the point has moved less than the margin: the closest point on a triangle
+/// moves by at most as much as the query, so the triangle that was nearest by a margin stays
+/// nearest.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Hint {
+    /// (the query, its closest triangle, the lower bound on every other triangle's distance).
+    last: Option<(Point3<f64>, u32, f64)>,
+}
+
+/// How far beyond the closest triangle a hinted search looks for the next one (metres): a wider
+/// margin lets a hint stand over a larger move and costs more boxes.
+const HINT_REACH: f64 = 2e-4;
+
+/// Rounding allowance of a hint's certificate (metres): a margin this thin is no margin.
+const HINT_SLACK: f64 = 1e-12;
+
 /// A [`Surface`] without its kd-tree, in plain arrays: what a prepared model stores (and,
 /// read back, views into its file's bytes).
 #[derive(Debug, Clone, PartialEq)]
@@ -428,6 +447,44 @@ impl Surface {
         }
     }
 
+    /// [`Surface::closest`], using and renewing `hint` (this data point's last query; start
+    /// from `Hint::default()`): the same answer, bit for bit, and on a mesh no search of the
+    /// hierarchy while the point stays within its hint's margin.
+    #[inline]
+    pub fn closest_hinted(&self, q: &Point3<f64>, matching: Matching, hint: &mut Hint) -> Closest {
+        let Some(mesh) = self
+            .mesh
+            .as_ref()
+            .filter(|_| matching == Matching::Triangles)
+        else {
+            return self.closest(q, matching);
+        };
+        let v = self.closest_vertex(q);
+        if v.distance > FAR_TRIANGLES * mesh.max_radius {
+            return v;
+        }
+        let m = mesh.slices(&self.points);
+        if let Some((last, t, margin)) = hint.last {
+            let moved = (q - last).norm();
+            let [a, b, c] = m.triangles[t as usize].map(|i| m.points[i as usize]);
+            let p = closest_point_on_triangle(q, &a, &b, &c);
+            let d = (q - p).norm();
+            // Every other triangle is at least `margin − moved` away, and the search would have
+            // kept the vertex only if no triangle came strictly nearer.
+            if d < v.distance && d + moved + HINT_SLACK < margin {
+                return Closest {
+                    point: p,
+                    normal: m.face_normals[t as usize],
+                    distance: d,
+                    vertex: v.vertex,
+                };
+            }
+        }
+        let (best, next) = m.search_with_margin(mesh, q, v);
+        hint.last = next.map(|(t, margin)| (*q, t, margin));
+        best
+    }
+
     /// Best estimate of the distance from `q` to the model surface (metres): exact on a mesh
     /// (the closest point on the triangles, so a point beyond a cropped model's edge is as far
     /// as it is); on a point set, the distance to the tangent plane at the nearest point while
@@ -652,6 +709,65 @@ struct MeshSlices<'a> {
 }
 
 impl MeshSlices<'_> {
+    /// The exact closest point from `v`, the nearest vertex (as `Surface::refine_on_triangles`
+    /// finds it), and, when a triangle is closest, that triangle and a lower bound on every
+    /// other's distance: the distance of the nearest other triangle within [`HINT_REACH`] of
+    /// the closest, or the closest's distance plus that reach.
+    fn search_with_margin(
+        &self,
+        mesh: &Mesh,
+        q: &Point3<f64>,
+        v: Closest,
+    ) -> (Closest, Option<(u32, f64)>) {
+        // (best so far, its triangle, the nearest other triangle's distance so far)
+        let mut s = (v, None::<u32>, f64::INFINITY);
+        let consider = |s: &mut (Closest, Option<u32>, f64), t: u32| {
+            // The hierarchy's leaves hold the nearest vertex's triangles again.
+            if s.1 == Some(t) {
+                return;
+            }
+            let [gx, gy, gz, r] = self.spheres[t as usize];
+            let (dx, dy, dz) = (q.x - gx, q.y - gy, q.z - gz);
+            let reach = r + s.2.min(s.0.distance + HINT_REACH);
+            if dx * dx + dy * dy + dz * dz >= reach * reach {
+                return;
+            }
+            let [a, b, c] = self.triangles[t as usize].map(|i| self.points[i as usize]);
+            let p = closest_point_on_triangle(q, &a, &b, &c);
+            let d = (q - p).norm();
+            if d < s.0.distance {
+                if s.1.is_some() {
+                    s.2 = s.2.min(s.0.distance);
+                }
+                s.0 = Closest {
+                    point: p,
+                    normal: self.face_normals[t as usize],
+                    distance: d,
+                    vertex: s.0.vertex,
+                };
+                s.1 = Some(t);
+            } else {
+                s.2 = s.2.min(d);
+            }
+        };
+        let lo = mesh.offsets[v.vertex as usize] as usize;
+        let hi = mesh.offsets[v.vertex as usize + 1] as usize;
+        for &t in &mesh.vertex_tris[lo..hi] {
+            consider(&mut s, t);
+        }
+        mesh.bvh.visit(
+            q,
+            &mut s,
+            |s| {
+                let b = s.2.min(s.0.distance + HINT_REACH);
+                b * b
+            },
+            consider,
+        );
+        let (best, t, second) = s;
+        (best, t.map(|t| (t, second.min(best.distance + HINT_REACH))))
+    }
+
     #[inline]
     fn consider(&self, t: u32, q: &Point3<f64>, best: &mut Closest) {
         let [gx, gy, gz, r] = self.spheres[t as usize];
@@ -846,6 +962,51 @@ mod tests {
             }
         }
         assert!(found.iter().all(|&n| n > 1000), "{found:?}");
+    }
+
+    /// A hinted query answers what the plain one answers, bit for bit, over a walk of small
+    /// steps (ICP's iterations) and jumps (a restart); and small steps are answered from the
+    /// hint (left as it was) rather than by a search (which renews it).
+    #[test]
+    fn a_hinted_query_answers_as_the_plain_one_and_small_steps_keep_the_hint() {
+        use rand::{RngExt, SeedableRng};
+        let m = bumpy();
+        let s = Surface::new(&m).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (mut kept, mut steps) = (0, 0);
+        for _ in 0..100 {
+            let mut q = Point3::new(
+                rng.random_range(0.004..0.024),
+                rng.random_range(0.004..0.024),
+                rng.random_range(-0.004..0.004),
+            );
+            let mut hint = Hint::default();
+            for k in 0..30 {
+                let step = if k % 10 == 9 { 1e-3 } else { 2e-6 };
+                q += nalgebra::Vector3::new(
+                    rng.random_range(-step..step),
+                    rng.random_range(-step..step),
+                    rng.random_range(-step..step),
+                );
+                let before = hint;
+                for matching in [Matching::Triangles, Matching::Vertices] {
+                    let mut h = hint;
+                    assert_eq!(
+                        s.closest_hinted(&q, matching, &mut h),
+                        s.closest(&q, matching)
+                    );
+                }
+                s.closest_hinted(&q, Matching::Triangles, &mut hint);
+                if step < 1e-5 && before.last.is_some() {
+                    steps += 1;
+                    kept += usize::from(hint == before);
+                }
+            }
+        }
+        assert!(
+            kept * 3 > steps,
+            "{kept} of {steps} small steps kept their hint"
+        );
     }
 
     #[test]
