@@ -26,7 +26,7 @@
 //! weight ≈ 0 as soon as the surface has found the pierced and bare points under it. Without a
 //! layer the layer share goes to zero and the fit is the least-squares one.
 
-use crate::surface::{Matching, Surface};
+use crate::surface::{Hint, Matching, Surface};
 use nalgebra::{Isometry3, Matrix6, Point3, Vector6};
 
 /// Settings of the envelope stage. `Default` is what `tka-register register` uses.
@@ -176,7 +176,27 @@ pub fn fit(
     matching: Matching,
     e: &Envelope,
 ) -> EnvelopeFit {
-    em(surface, data, init, matching, e, true)
+    fit_hinted(
+        surface,
+        data,
+        init,
+        matching,
+        e,
+        &mut vec![Hint::default(); data.len()],
+    )
+}
+
+/// [`fit`], each point's triangle queries using and renewing its hint in `hints` (one per point
+/// of `data`; `Surface::closest_hinted`). The same fit.
+pub fn fit_hinted(
+    surface: &Surface,
+    data: &[Point3<f64>],
+    init: &Isometry3<f64>,
+    matching: Matching,
+    e: &Envelope,
+    hints: &mut [Hint],
+) -> EnvelopeFit {
+    em(surface, data, init, matching, e, true, hints)
 }
 
 /// The layer model's σ, shares and [`EnvelopeFit::score`] at `pose`, the pose held.
@@ -187,7 +207,8 @@ pub fn score_at(
     matching: Matching,
     e: &Envelope,
 ) -> EnvelopeFit {
-    em(surface, data, pose, matching, e, false)
+    // One matching with the pose held: nothing for hints to save.
+    em(surface, data, pose, matching, e, false, &mut [])
 }
 
 fn em(
@@ -197,6 +218,8 @@ fn em(
     matching: Matching,
     e: &Envelope,
     move_pose: bool,
+    // One per point, or none (plain queries).
+    hints: &mut [Hint],
 ) -> EnvelopeFit {
     let n = data.len();
     let mut t = *init;
@@ -204,16 +227,16 @@ fn em(
     let mut residuals = vec![0.0; n];
     let mut normals = vec![nalgebra::Vector3::zeros(); n];
     let mut moved = vec![Point3::origin(); n];
-    // Each point's last triangle query (`Surface::closest_hinted`): the pose moves little
-    // between matchings.
-    let mut hints = vec![crate::surface::Hint::default(); n];
     let mut match_all = |t: &Isometry3<f64>,
                          residuals: &mut [f64],
                          normals: &mut [nalgebra::Vector3<f64>],
                          moved: &mut [Point3<f64>]| {
         for (i, d) in data.iter().enumerate() {
             let p = t * d;
-            let c = surface.closest_hinted(&p, matching, &mut hints[i]);
+            let c = match hints.get_mut(i) {
+                Some(h) => surface.closest_hinted(&p, matching, h),
+                None => surface.closest(&p, matching),
+            };
             residuals[i] = (p - c.point).dot(&c.normal);
             normals[i] = c.normal;
             moved[i] = p;

@@ -99,6 +99,25 @@ pub fn icp(
     init: &Isometry3<f64>,
     opts: &IcpOptions,
 ) -> IcpOutcome {
+    icp_hinted(
+        surface,
+        data,
+        init,
+        opts,
+        &mut vec![Hint::default(); data.len()],
+    )
+}
+
+/// [`icp`], each point's triangle queries using and renewing its hint in `hints` (one per point
+/// of `data`; `Surface::closest_hinted`): a run that starts where an earlier query of the same
+/// points left off saves its first iteration's searches too. The same outcome as [`icp`].
+pub fn icp_hinted(
+    surface: &Surface,
+    data: &[Point3<f64>],
+    init: &Isometry3<f64>,
+    opts: &IcpOptions,
+    hints: &mut [Hint],
+) -> IcpOutcome {
     let mut t = *init;
     let mut prev = f64::INFINITY;
     let data_centroid = crate::geometry::centroid(data);
@@ -109,9 +128,6 @@ pub fn icp(
         iterations: 0,
         converged: false,
     };
-    // Each point's last triangle query: from the second iteration on, most are answered
-    // without a search (`Surface::closest_hinted`).
-    let mut hints = vec![Hint::default(); data.len()];
     loop {
         let mut closest =
             |i: usize, p: &Point3<f64>| surface.closest_hinted(p, opts.matching, &mut hints[i]);

@@ -21,7 +21,7 @@ use crate::geometry::{centroid, principal_spreads, rotation_about, transform_dif
 use crate::icp::{IcpOptions, IcpOutcome, icp};
 use crate::landmarks::{Preregistration, preregister};
 use crate::restarts::{Minimum, Restarts, Schedule, explore};
-use crate::surface::{Closest, Surface};
+use crate::surface::{Closest, Hint, Surface};
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -261,6 +261,35 @@ fn icp_with_restarts(
     (best, restarts, iterations)
 }
 
+/// [`icp`] on `inliers` (`data` where `mask` holds), their hints taken from `hints` and put
+/// back (`crate::icp::icp_hinted`).
+fn icp_on(
+    surface: &Surface,
+    inliers: &[Point3<f64>],
+    init: &Isometry3<f64>,
+    opts: &crate::icp::IcpOptions,
+    hints: &mut [Hint],
+    mask: &[bool],
+) -> crate::icp::IcpOutcome {
+    let mut sub = select(hints, mask);
+    let out = crate::icp::icp_hinted(surface, inliers, init, opts, &mut sub);
+    scatter(hints, mask, &sub);
+    out
+}
+
+/// Writes `sub` (one value per `true` of `mask`, in order) back into `all`.
+fn scatter<T: Copy>(all: &mut [T], mask: &[bool], sub: &[T]) {
+    for (a, s) in all
+        .iter_mut()
+        .zip(mask)
+        .filter(|(_, m)| **m)
+        .map(|(a, _)| a)
+        .zip(sub)
+    {
+        *a = *s;
+    }
+}
+
 /// What the protocol asks of every point at one pose (see [`at_pose`]).
 struct AtPose {
     /// The match by the protocol's matching ([`Surface::closest`]).
@@ -273,15 +302,21 @@ struct AtPose {
 
 /// Each point's [`AtPose`] at `t`, from one search per point (on a mesh the exact search on the
 /// triangles is most of the protocol's cost: two passes at the same pose were one too many).
-fn at_pose(surface: &Surface, data: &[Point3<f64>], t: &Isometry3<f64>, opts: &Options) -> AtPose {
+fn at_pose(
+    surface: &Surface,
+    data: &[Point3<f64>],
+    t: &Isometry3<f64>,
+    opts: &Options,
+    hints: &mut [Hint],
+) -> AtPose {
     let mut at = AtPose {
         matches: Vec::with_capacity(data.len()),
         residuals: Vec::with_capacity(data.len()),
         signed: Vec::with_capacity(data.len()),
     };
-    for d in data {
+    for (d, h) in data.iter().zip(hints) {
         let p = t * d;
-        let (c, signed) = surface.closest_and_signed_distance(&p, opts.icp.matching);
+        let (c, signed) = surface.closest_and_signed_distance_hinted(&p, opts.icp.matching, h);
         at.residuals
             .push(crate::icp::residual(opts.icp.metric, &p, &c));
         at.matches.push(c);
@@ -314,7 +349,7 @@ fn rms_of(d: &[f64], mask: &[bool]) -> f64 {
     if n == 0 { 0.0 } else { (sum / n as f64).sqrt() }
 }
 
-fn select(data: &[Point3<f64>], mask: &[bool]) -> Vec<Point3<f64>> {
+fn select<T: Copy>(data: &[T], mask: &[bool]) -> Vec<T> {
     data.iter()
         .zip(mask)
         .filter(|(_, m)| **m)
@@ -390,7 +425,10 @@ pub fn register(
     let before = best.model_from_data;
     // The plain RMS there (the exploration's is trimmed) and the distances the outlier rule
     // starts from, from one search per point.
-    let at = at_pose(surface, data, &before, opts);
+    // Each point's last exact triangle query, carried from stage to stage: the pose moves by
+    // micrometres between them (`Surface::closest_hinted`).
+    let mut hints = vec![Hint::default(); data.len()];
+    let at = at_pose(surface, data, &before, opts, &mut hints);
     best.rms = rms_of(&at.residuals, &all);
     let rms_before_outliers = best.rms;
     let mut d: Vec<f64> = at.signed.iter().map(|x| x.abs()).collect();
@@ -433,7 +471,14 @@ pub fn register(
         }
         mask = next;
         let inliers = select(data, &mask);
-        let again = icp(surface, &inliers, &best.model_from_data, &round_icp);
+        let again = icp_on(
+            surface,
+            &inliers,
+            &best.model_from_data,
+            &round_icp,
+            &mut hints,
+            &mask,
+        );
         iterations += again.iterations;
         best = again;
         changed = true;
@@ -442,9 +487,10 @@ pub fn register(
         d = data
             .iter()
             .zip(&mask)
-            .map(|(p, &m)| {
+            .zip(&mut hints)
+            .map(|((p, &m), h)| {
                 if m {
-                    surface.distance_to_surface(&(best.model_from_data * p))
+                    surface.distance_to_surface_hinted(&(best.model_from_data * p), h)
                 } else {
                     f64::NAN
                 }
@@ -464,7 +510,14 @@ pub fn register(
             // The search minimised the trimmed RMS on the vertices: finish on the inliers,
             // matched as asked.
             let inliers = select(data, &mask);
-            let again = icp(surface, &inliers, &best.model_from_data, &opts.icp);
+            let again = icp_on(
+                surface,
+                &inliers,
+                &best.model_from_data,
+                &opts.icp,
+                &mut hints,
+                &mask,
+            );
             iterations += again.iterations;
             best = again;
         }
@@ -499,13 +552,16 @@ pub fn register(
                 .map_or(e.sigma_start, |m| e.sigma_start.hypot(m.rms)),
             ..*e
         };
-        let fit = crate::envelope::fit(
+        let mut inlier_hints = select(&hints, &mask);
+        let fit = crate::envelope::fit_hinted(
             surface,
             &inliers,
             &best.model_from_data,
             opts.icp.matching,
             e,
+            &mut inlier_hints,
         );
+        scatter(&mut hints, &mask, &inlier_hints);
         let c = best.model_from_data * centroid(&inliers);
         let (moved_rad, moved_mm) =
             transform_difference(&fit.model_from_data, &best.model_from_data, &c);
@@ -599,7 +655,7 @@ pub fn register(
         });
         timing.envelope = t0.elapsed().as_secs_f64();
     }
-    let at = at_pose(surface, data, &best.model_from_data, opts);
+    let at = at_pose(surface, data, &best.model_from_data, opts, &mut hints);
     let d: Vec<f64> = at.signed.iter().map(|x| x.abs()).collect();
 
     let outliers: Vec<usize> = mask

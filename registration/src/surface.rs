@@ -412,11 +412,31 @@ impl Surface {
         q: &Point3<f64>,
         matching: Matching,
     ) -> (Closest, f64) {
+        self.closest_and_signed(q, matching, None)
+    }
+
+    /// [`Surface::closest_and_signed_distance`], using and renewing `hint` (see
+    /// [`Surface::closest_hinted`]).
+    pub fn closest_and_signed_distance_hinted(
+        &self,
+        q: &Point3<f64>,
+        matching: Matching,
+        hint: &mut Hint,
+    ) -> (Closest, f64) {
+        self.closest_and_signed(q, matching, Some(hint))
+    }
+
+    fn closest_and_signed(
+        &self,
+        q: &Point3<f64>,
+        matching: Matching,
+        hint: Option<&mut Hint>,
+    ) -> (Closest, f64) {
         let v = self.closest_vertex(q);
         let Some(mesh) = &self.mesh else {
             return (v, self.signed_point_set_distance(q, &v));
         };
-        let exact = self.refine_on_triangles(q, v);
+        let exact = self.exact_on_triangles(mesh, q, v, hint);
         let side = (q - exact.point).dot(&exact.normal);
         let signed = if side < 0.0 {
             -exact.distance
@@ -429,6 +449,42 @@ impl Surface {
             Matching::Triangles => exact,
         };
         (matched, signed)
+    }
+
+    /// The exact closest point on `mesh` from `v`, the nearest vertex to `q`: searched
+    /// (`refine_on_triangles`), or with a hint answered from it when it certifies the answer
+    /// and searched and renewed when not.
+    #[inline]
+    fn exact_on_triangles(
+        &self,
+        mesh: &Mesh,
+        q: &Point3<f64>,
+        v: Closest,
+        hint: Option<&mut Hint>,
+    ) -> Closest {
+        let Some(hint) = hint else {
+            return self.refine_on_triangles(q, v);
+        };
+        let m = mesh.slices(&self.points);
+        if let Some((last, t, margin)) = hint.last {
+            let moved = (q - last).norm();
+            let [a, b, c] = m.triangles[t as usize].map(|i| m.points[i as usize]);
+            let p = closest_point_on_triangle(q, &a, &b, &c);
+            let d = (q - p).norm();
+            // Every other triangle is at least `margin − moved` away, and the search would have
+            // kept the vertex only if no triangle came strictly nearer.
+            if d < v.distance && d + moved + HINT_SLACK < margin {
+                return Closest {
+                    point: p,
+                    normal: m.face_normals[t as usize],
+                    distance: d,
+                    vertex: v.vertex,
+                };
+            }
+        }
+        let (best, next) = m.search_with_margin(mesh, q, v);
+        hint.last = next.map(|(t, margin)| (*q, t, margin));
+        best
     }
 
     /// Closest point by the chosen matching, as ICP uses it: triangle matching is exact within
@@ -463,26 +519,7 @@ impl Surface {
         if v.distance > FAR_TRIANGLES * mesh.max_radius {
             return v;
         }
-        let m = mesh.slices(&self.points);
-        if let Some((last, t, margin)) = hint.last {
-            let moved = (q - last).norm();
-            let [a, b, c] = m.triangles[t as usize].map(|i| m.points[i as usize]);
-            let p = closest_point_on_triangle(q, &a, &b, &c);
-            let d = (q - p).norm();
-            // Every other triangle is at least `margin − moved` away, and the search would have
-            // kept the vertex only if no triangle came strictly nearer.
-            if d < v.distance && d + moved + HINT_SLACK < margin {
-                return Closest {
-                    point: p,
-                    normal: m.face_normals[t as usize],
-                    distance: d,
-                    vertex: v.vertex,
-                };
-            }
-        }
-        let (best, next) = m.search_with_margin(mesh, q, v);
-        hint.last = next.map(|(t, margin)| (*q, t, margin));
-        best
+        self.exact_on_triangles(mesh, q, v, Some(hint))
     }
 
     /// Best estimate of the distance from `q` to the model surface (metres): exact on a mesh
@@ -494,6 +531,16 @@ impl Surface {
     /// check points use.
     pub fn distance_to_surface(&self, q: &Point3<f64>) -> f64 {
         self.signed_distance_to_surface(q).abs()
+    }
+
+    /// [`Surface::distance_to_surface`], using and renewing `hint` (see
+    /// [`Surface::closest_hinted`]).
+    pub fn distance_to_surface_hinted(&self, q: &Point3<f64>, hint: &mut Hint) -> f64 {
+        let v = self.closest_vertex(q);
+        match &self.mesh {
+            None => self.signed_point_set_distance(q, &v).abs(),
+            Some(mesh) => self.exact_on_triangles(mesh, q, v, Some(hint)).distance,
+        }
     }
 
     /// [`Surface::distance_to_surface`] when it is at most `limit` (metres), `None` when it is
@@ -964,9 +1011,9 @@ mod tests {
         assert!(found.iter().all(|&n| n > 1000), "{found:?}");
     }
 
-    /// A hinted query answers what the plain one answers, bit for bit, over a walk of small
-    /// steps (ICP's iterations) and jumps (a restart); and small steps are answered from the
-    /// hint (left as it was) rather than by a search (which renews it).
+    /// A hinted query (each form) answers what the plain one answers, bit for bit, over a walk
+    /// of small steps (ICP's iterations) and jumps (a restart); and small steps are answered
+    /// from the hint (left as it was) rather than by a search (which renews it).
     #[test]
     fn a_hinted_query_answers_as_the_plain_one_and_small_steps_keep_the_hint() {
         use rand::{RngExt, SeedableRng};
@@ -995,7 +1042,17 @@ mod tests {
                         s.closest_hinted(&q, matching, &mut h),
                         s.closest(&q, matching)
                     );
+                    let mut h = hint;
+                    assert_eq!(
+                        s.closest_and_signed_distance_hinted(&q, matching, &mut h),
+                        s.closest_and_signed_distance(&q, matching)
+                    );
                 }
+                let mut h = hint;
+                assert_eq!(
+                    s.distance_to_surface_hinted(&q, &mut h),
+                    s.distance_to_surface(&q)
+                );
                 s.closest_hinted(&q, Matching::Triangles, &mut hint);
                 if step < 1e-5 && before.last.is_some() {
                     steps += 1;
