@@ -190,8 +190,8 @@ fn prepared_models_never_panic() {
             if let Err(e) = &from_bytes {
                 assert!(e.to_string().contains("small.tkam"), "{e}");
             }
-            // The file is read its own way (array by array, the checksum on the way): it must
-            // neither panic nor disagree with the bytes.
+            // The file is mapped and its arrays are views into the mapping: it must neither
+            // panic nor disagree with the bytes copied into memory.
             let file = dir.join("mutated.tkam");
             std::fs::write(&file, &b).unwrap();
             let from_file = read_prepared(&file);
