@@ -109,7 +109,7 @@ pub fn icp(
 }
 
 /// [`icp`], each point's triangle queries using and renewing its hint in `hints` (one per point
-/// of `data`; `Surface::closest_hinted`): a run that starts where an earlier query of the same
+/// of `data`; a point beyond its end queries plainly; `Surface::closest_hinted`): a run that starts where an earlier query of the same
 /// points left off saves its first iteration's searches too. The same outcome as [`icp`].
 pub fn icp_hinted(
     surface: &Surface,
@@ -129,8 +129,10 @@ pub fn icp_hinted(
         converged: false,
     };
     loop {
-        let mut closest =
-            |i: usize, p: &Point3<f64>| surface.closest_hinted(p, opts.matching, &mut hints[i]);
+        let mut closest = |i: usize, p: &Point3<f64>| match hints.get_mut(i) {
+            Some(h) => surface.closest_hinted(p, opts.matching, h),
+            None => surface.closest(p, opts.matching),
+        };
         let (rms, step) = match opts.metric {
             Metric::PointToPoint => point_to_point_step(data, &t, &mut closest),
             Metric::PointToPlane => {
@@ -176,15 +178,13 @@ pub fn step(
     }
 }
 
-/// The match of data point `i` moved to `p` (`Surface::closest`, or its hinted form).
-type MatchPoint<'a> = dyn FnMut(usize, &Point3<f64>) -> Closest + 'a;
-
 /// Matches every point at `t`; returns the RMS there and the point-to-point step.
 #[inline]
 fn point_to_point_step(
     data: &[Point3<f64>],
     t: &Isometry3<f64>,
-    closest: &mut MatchPoint<'_>,
+    // The match of data point `i` moved to `p` (`Surface::closest`, or its hinted form).
+    closest: &mut impl FnMut(usize, &Point3<f64>) -> Closest,
 ) -> (f64, Option<Isometry3<f64>>) {
     let Some(first) = data.first() else {
         return (0.0, None);
@@ -207,7 +207,8 @@ fn point_to_plane_step(
     data: &[Point3<f64>],
     t: &Isometry3<f64>,
     center: &Point3<f64>,
-    closest: &mut MatchPoint<'_>,
+    // As in `point_to_point_step`.
+    closest: &mut impl FnMut(usize, &Point3<f64>) -> Closest,
 ) -> (f64, Option<Isometry3<f64>>) {
     let mut jtj = Matrix6::<f64>::zeros();
     let mut jtr = Vector6::<f64>::zeros();
