@@ -522,6 +522,13 @@ mod tests {
             out.iterations
         );
         assert!(out.rms < 1e-8);
+        // Hints only save searches: none, too few (the points beyond query plainly) or the
+        // run's own, the outcome is the same.
+        let init = perturb * truth();
+        assert_eq!(icp_hinted(&surface, &data, &init, &opts, &mut []), out);
+        let mut hints = vec![Hint::default(); data.len()];
+        assert_eq!(icp_hinted(&surface, &data, &init, &opts, &mut hints), out);
+        assert_eq!(icp_hinted(&surface, &data, &init, &opts, &mut hints), out);
     }
 
     #[test]

@@ -43,6 +43,7 @@ impl Bytes {
 /// An array of `T`: owned, or `len` elements at `offset` in shared [`Bytes`] (checked to fit
 /// and to be aligned when made, so reading it cannot fail). Reads as a slice; [`Store::to_mut`]
 /// gives a vector to change (copying a view first).
+#[derive(Clone)]
 pub(crate) struct Store<T: Pod> {
     /// The elements when there is no view.
     own: Vec<T>,
@@ -110,15 +111,6 @@ impl<T: Pod> Deref for Store<T> {
         match &self.view {
             None => &self.own,
             Some(v) => v.slice(),
-        }
-    }
-}
-
-impl<T: Pod> Clone for Store<T> {
-    fn clone(&self) -> Self {
-        Store {
-            own: self.own.clone(),
-            view: self.view.clone(),
         }
     }
 }

@@ -491,16 +491,7 @@ impl Surface {
     /// [`FAR_TRIANGLES`] triangle radii of the model and takes the nearest vertex beyond.
     #[inline]
     pub fn closest(&self, q: &Point3<f64>, matching: Matching) -> Closest {
-        match matching {
-            Matching::Vertices => self.closest_vertex(q),
-            Matching::Triangles => {
-                let far = self
-                    .mesh
-                    .as_ref()
-                    .map_or(0.0, |m| FAR_TRIANGLES * m.max_radius);
-                self.closest_on_triangles_within(q, far)
-            }
-        }
+        self.closest_by(q, matching, None)
     }
 
     /// [`Surface::closest`], using and renewing `hint` (this data point's last query; start
@@ -508,18 +499,21 @@ impl Surface {
     /// hierarchy while the point stays within its hint's margin.
     #[inline]
     pub fn closest_hinted(&self, q: &Point3<f64>, matching: Matching, hint: &mut Hint) -> Closest {
-        let Some(mesh) = self
-            .mesh
-            .as_ref()
-            .filter(|_| matching == Matching::Triangles)
-        else {
-            return self.closest(q, matching);
-        };
+        self.closest_by(q, matching, Some(hint))
+    }
+
+    #[inline]
+    fn closest_by(&self, q: &Point3<f64>, matching: Matching, hint: Option<&mut Hint>) -> Closest {
         let v = self.closest_vertex(q);
-        if v.distance > FAR_TRIANGLES * mesh.max_radius {
-            return v;
+        match &self.mesh {
+            Some(mesh)
+                if matching == Matching::Triangles
+                    && v.distance <= FAR_TRIANGLES * mesh.max_radius =>
+            {
+                self.exact_on_triangles(mesh, q, v, hint)
+            }
+            _ => v,
         }
-        self.exact_on_triangles(mesh, q, v, Some(hint))
     }
 
     /// Best estimate of the distance from `q` to the model surface (metres): exact on a mesh
