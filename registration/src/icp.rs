@@ -337,6 +337,20 @@ pub fn icp_trimmed(
     keep: f64,
     scratch: &mut Scratch,
 ) -> IcpOutcome {
+    icp_trimmed_until(surface, data, init, opts, keep, scratch, |_| false)
+}
+
+/// [`icp_trimmed`], stopped at the first pose `arrived` accepts (where the run is known to
+/// end: the schedule's quick runs stop once they reach the best's own minimum).
+pub fn icp_trimmed_until(
+    surface: &Surface,
+    data: &[Point3<f64>],
+    init: &Isometry3<f64>,
+    opts: &IcpOptions,
+    keep: f64,
+    scratch: &mut Scratch,
+    arrived: impl Fn(&Isometry3<f64>) -> bool,
+) -> IcpOutcome {
     let mut t = *init;
     let mut prev = f64::INFINITY;
     let mut best = IcpOutcome {
@@ -388,7 +402,7 @@ pub fn icp_trimmed(
         }
         let converged = rms < RMS_FLOOR
             || (prev.is_finite() && ((prev - rms) / prev) < opts.relative_tolerance);
-        if converged || iterations >= opts.max_iterations || step.is_none() {
+        if converged || iterations >= opts.max_iterations || step.is_none() || arrived(&t) {
             best.iterations = iterations;
             best.converged = converged;
             return best;
@@ -544,5 +558,54 @@ mod tests {
         let out = icp(&surface, &data, &init, &opts);
         assert_eq!(out.iterations, 2);
         assert!(!out.converged);
+    }
+
+    #[test]
+    fn a_trimmed_run_stops_where_it_arrives_and_not_before() {
+        let model = blob();
+        let surface = Surface::new(&model).unwrap();
+        let data: Vec<_> = model
+            .points
+            .iter()
+            .step_by(11)
+            .map(|p| truth().inverse() * p)
+            .collect();
+        let init = Isometry3::new(
+            Vector3::new(0.003, -0.002, 0.002),
+            Vector3::new(0.1, -0.08, 0.06),
+        ) * truth();
+        let opts = IcpOptions {
+            relative_tolerance: 1e-9,
+            ..IcpOptions::default()
+        };
+        let mut scratch = Scratch::default();
+        let full = icp_trimmed(&surface, &data, &init, &opts, 0.8, &mut scratch);
+        let (angle, _) = crate::geometry::transform_difference(
+            &full.model_from_data,
+            &truth(),
+            &Point3::origin(),
+        );
+        assert!(
+            angle < 1e-6 && full.iterations > 3,
+            "{angle} {}",
+            full.iterations
+        );
+        // Arrival within 0.5° of the truth: fewer iterations, and a pose that did arrive.
+        let near = |t: &Isometry3<f64>| {
+            crate::geometry::transform_difference(t, &truth(), &Point3::origin()).0
+                < 0.5f64.to_radians()
+        };
+        let early = icp_trimmed_until(&surface, &data, &init, &opts, 0.8, &mut scratch, near);
+        assert!(
+            early.iterations < full.iterations,
+            "{} {}",
+            early.iterations,
+            full.iterations
+        );
+        assert!(near(&early.model_from_data));
+        assert!(!near(&init));
+        // A predicate nothing meets is the plain run.
+        let never = icp_trimmed_until(&surface, &data, &init, &opts, 0.8, &mut scratch, |_| false);
+        assert_eq!(never, full);
     }
 }

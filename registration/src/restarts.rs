@@ -16,7 +16,7 @@
 //! Seeded only through the data: the schedule is deterministic.
 
 use crate::geometry::{centroid, principal_spreads, rotation_about, transform_difference};
-use crate::icp::{IcpOptions, IcpOutcome, Scratch, icp_trimmed, trimmed_rms};
+use crate::icp::{IcpOptions, IcpOutcome, Scratch, icp_trimmed, icp_trimmed_until, trimmed_rms};
 use crate::surface::{Matching, Surface};
 use crate::verdict::{RIVAL_ANGLE, RIVAL_DISTANCE};
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
@@ -364,43 +364,48 @@ impl<'a> Explorer<'a> {
     }
 
     /// A quick run from `from`, scored by the trimmed RMS over all the data and kept. One that
-    /// ends within the verdict's rival radius of `home` (the best so far) has found `home`'s
-    /// own minimum again: it takes `home`'s score without the scoring pass (nothing that close
-    /// is a rival, and it cannot beat a converged best by the schedule's margin).
+    /// comes within the verdict's rival radius of `home` (the best so far) has found `home`'s
+    /// own minimum again: it stops there and is kept as `home` itself, pose and score, without
+    /// the scoring pass (nothing that close is a rival, and it cannot beat a converged best by
+    /// the schedule's margin). Stopping on arrival saves about half of a quick run's
+    /// iterations: the runs from the 20° level enter the radius after 2–5 and converged after
+    /// 5–8 (bundled femur and tibia).
     fn candidate(&mut self, from: &Isometry3<f64>, home: &Minimum, best_sub: f64) -> Minimum {
-        let out = icp_trimmed(
+        let at = home.model_from_data * self.data_centroid;
+        let near_home = |t: &Isometry3<f64>| {
+            let (angle, distance) = transform_difference(t, &home.model_from_data, &at);
+            angle <= RIVAL_ANGLE && distance <= RIVAL_DISTANCE
+        };
+        let out = icp_trimmed_until(
             self.surface,
             &self.sub,
             from,
             &self.quick,
             self.keep,
             &mut self.scratch,
+            near_home,
         );
         self.restarts += 1;
         self.iterations += out.iterations;
-        let (angle, distance) = transform_difference(
-            &out.model_from_data,
-            &home.model_from_data,
-            &(home.model_from_data * self.data_centroid),
-        );
-        // Clearly worse on the subset: not a contender, and not a rival either.
-        let score = if out.rms > 2.0 * best_sub {
-            out.rms
-        } else if angle <= RIVAL_ANGLE && distance <= RIVAL_DISTANCE {
-            home.score
+        let m = if near_home(&out.model_from_data) {
+            *home
         } else {
-            trimmed_rms(
-                self.surface,
-                self.data,
-                &out.model_from_data,
-                &self.search,
-                self.keep,
-                &mut self.scratch,
-            )
-        };
-        let m = Minimum {
-            model_from_data: out.model_from_data,
-            score,
+            Minimum {
+                model_from_data: out.model_from_data,
+                // Clearly worse on the subset: not a contender, and not a rival either.
+                score: if out.rms > 2.0 * best_sub {
+                    out.rms
+                } else {
+                    trimmed_rms(
+                        self.surface,
+                        self.data,
+                        &out.model_from_data,
+                        &self.search,
+                        self.keep,
+                        &mut self.scratch,
+                    )
+                },
+            }
         };
         self.minima.push(m);
         m
