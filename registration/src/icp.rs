@@ -30,7 +30,8 @@ pub struct IcpOptions {
     pub matching: Matching,
     /// Iteration budget of one ICP run.
     pub max_iterations: usize,
-    /// Stop when `|rms_prev − rms| / rms_prev` falls below this.
+    /// Stop when `(rms_prev − rms) / rms_prev` falls below this, or (point-to-plane) when the
+    /// step's own linearised model predicts a change below it.
     pub relative_tolerance: f64,
 }
 
@@ -133,20 +134,18 @@ pub fn icp_hinted(
             Some(h) => surface.closest_hinted(p, opts.matching, h),
             None => surface.closest(p, opts.matching),
         };
-        let (rms, step) = match opts.metric {
+        let it = match opts.metric {
             Metric::PointToPoint => point_to_point_step(data, &t, &mut closest),
             Metric::PointToPlane => {
                 point_to_plane_step(data, &t, &(t * data_centroid), &mut closest)
             }
         };
+        let (rms, step) = (it.rms, it.step);
         if rms < best.rms {
             best.model_from_data = t;
             best.rms = rms;
         }
-        // Signed: an increase (matching to a discrete point set can make the RMS jitter near
-        // the minimum) also counts as "no more progress".
-        let converged = rms < RMS_FLOOR
-            || (prev.is_finite() && ((prev - rms) / prev) < opts.relative_tolerance);
+        let converged = it.converged(prev, opts.relative_tolerance);
         if converged || iterations >= opts.max_iterations || step.is_none() {
             best.iterations = iterations;
             best.converged = converged;
@@ -169,13 +168,14 @@ pub fn step(
     opts: &IcpOptions,
 ) -> (f64, Option<Isometry3<f64>>) {
     let mut closest = |_: usize, p: &Point3<f64>| surface.closest(p, opts.matching);
-    match opts.metric {
+    let it = match opts.metric {
         Metric::PointToPoint => point_to_point_step(data, t, &mut closest),
         Metric::PointToPlane => {
             let c = t * crate::geometry::centroid(data);
             point_to_plane_step(data, t, &c, &mut closest)
         }
-    }
+    };
+    (it.rms, it.step)
 }
 
 /// Matches every point at `t`; returns the RMS there and the point-to-point step.
@@ -185,9 +185,9 @@ fn point_to_point_step(
     t: &Isometry3<f64>,
     // The match of data point `i` moved to `p` (`Surface::closest`, or its hinted form).
     closest: &mut impl FnMut(usize, &Point3<f64>) -> Closest,
-) -> (f64, Option<Isometry3<f64>>) {
+) -> Iteration {
     let Some(first) = data.first() else {
-        return (0.0, None);
+        return Iteration::default();
     };
     let mut acc = RigidFitAccumulator::new(t * first);
     let mut sum = 0.0;
@@ -197,7 +197,11 @@ fn point_to_point_step(
         sum += c.distance * c.distance;
         acc.add(&p, &c.point);
     }
-    ((sum / data.len() as f64).sqrt(), acc.solve())
+    Iteration {
+        rms: (sum / data.len() as f64).sqrt(),
+        step: acc.solve(),
+        predicted_change: f64::INFINITY,
+    }
 }
 
 /// Matches every point at `t`; returns the RMS there and the linearised point-to-plane step
@@ -209,7 +213,7 @@ fn point_to_plane_step(
     center: &Point3<f64>,
     // As in `point_to_point_step`.
     closest: &mut impl FnMut(usize, &Point3<f64>) -> Closest,
-) -> (f64, Option<Isometry3<f64>>) {
+) -> Iteration {
     let mut jtj = Matrix6::<f64>::zeros();
     let mut jtr = Vector6::<f64>::zeros();
     let mut sum = 0.0;
@@ -230,7 +234,49 @@ fn point_to_plane_step(
     } else {
         (sum / data.len() as f64).sqrt()
     };
-    (rms, solve_plane_step(&jtj, &jtr, center))
+    Iteration::of_plane_step(rms, sum, plane_step(&jtj, &jtr, center))
+}
+
+/// One ICP iteration's outcome: the RMS where it matched, the rigid step from there (`None`
+/// when degenerate), and the relative RMS change the step's own model predicts (point-to-plane;
+/// infinite when unknown).
+#[derive(Debug, Clone, Copy)]
+struct Iteration {
+    rms: f64,
+    step: Option<Isometry3<f64>>,
+    predicted_change: f64,
+}
+
+impl Default for Iteration {
+    fn default() -> Self {
+        Iteration {
+            rms: 0.0,
+            step: None,
+            predicted_change: f64::INFINITY,
+        }
+    }
+}
+
+impl Iteration {
+    fn of_plane_step(rms: f64, sum: f64, step: Option<(Isometry3<f64>, f64)>) -> Self {
+        Iteration {
+            rms,
+            step: step.map(|(s, _)| s),
+            predicted_change: step.map_or(f64::INFINITY, |(_, d)| predicted_change(sum, d)),
+        }
+    }
+
+    /// Whether the run has converged at this iteration's pose: its RMS is at the floor, it
+    /// improved on `prev` by less than `tolerance` (relative; an increase counts too: matching
+    /// to a discrete point set can make the RMS jitter near the minimum), or its own step is
+    /// predicted to improve it by less than that. The last saves the run's confirming
+    /// iteration: near the minimum the point-to-plane model's prediction is what the next
+    /// iteration would measure, and the step it would take is sub-micrometre.
+    fn converged(&self, prev: f64, tolerance: f64) -> bool {
+        self.rms < RMS_FLOOR
+            || (prev.is_finite() && ((prev - self.rms) / prev) < tolerance)
+            || self.predicted_change < tolerance
+    }
 }
 
 /// Solves `(JᵀJ + λI) x = −Jᵀr` for `x = (ω, t)` and builds the exact rigid step
@@ -241,22 +287,43 @@ pub(crate) fn solve_plane_step(
     jtr: &Vector6<f64>,
     center: &Point3<f64>,
 ) -> Option<Isometry3<f64>> {
+    plane_step(jtj, jtr, center).map(|(step, _)| step)
+}
+
+/// [`solve_plane_step`], and the decrease of the sum of squared residuals the linearised model
+/// predicts for the step (`−xᵀJᵀr ≥ 0`; exact while the matches stay).
+fn plane_step(
+    jtj: &Matrix6<f64>,
+    jtr: &Vector6<f64>,
+    center: &Point3<f64>,
+) -> Option<(Isometry3<f64>, f64)> {
     let trace = jtj.trace();
     if !(trace > 0.0) {
         return None;
     }
     let damped = jtj + Matrix6::identity() * (trace * 1e-12);
     let x = damped.cholesky()?.solve(&(-jtr));
+    let decrease = -x.dot(jtr);
     let omega = Vector3::new(x[0], x[1], x[2]);
     let tr = Vector3::new(x[3], x[4], x[5]);
     let rot = UnitQuaternion::from_scaled_axis(omega);
     let c = Translation3::from(center.coords);
-    Some(
+    Some((
         Translation3::from(tr)
             * c
             * Isometry3::from_parts(Translation3::identity(), rot)
             * c.inverse(),
-    )
+        decrease,
+    ))
+}
+
+/// The relative RMS change a step that lowers the sum of squares `sum` by `decrease` makes.
+fn predicted_change(sum: f64, decrease: f64) -> f64 {
+    if sum > 0.0 {
+        1.0 - (1.0 - (decrease / sum).clamp(0.0, 1.0)).sqrt()
+    } else {
+        0.0
+    }
 }
 
 /// One match of a trimmed step: moved point, matched point, normal there, |residual|.
@@ -363,7 +430,7 @@ pub fn icp_trimmed_until(
     loop {
         let threshold = scratch.match_all(surface, data, &t, opts, keep);
         let kept = scratch.matches.iter().filter(|m| m.3 <= threshold);
-        let (rms, step) = match opts.metric {
+        let it = match opts.metric {
             Metric::PointToPoint => {
                 let mut acc = RigidFitAccumulator::new(
                     scratch.matches.first().map_or(Point3::origin(), |m| m.0),
@@ -371,7 +438,11 @@ pub fn icp_trimmed_until(
                 for m in kept {
                     acc.add(&m.0, &m.1);
                 }
-                (trimmed_sum(&scratch.matches, threshold), acc.solve())
+                Iteration {
+                    rms: trimmed_sum(&scratch.matches, threshold),
+                    step: acc.solve(),
+                    predicted_change: f64::INFINITY,
+                }
             }
             Metric::PointToPlane => {
                 let mut centre = Vector3::zeros();
@@ -383,25 +454,28 @@ pub fn icp_trimmed_until(
                 let centre = Point3::from(centre / n.max(1) as f64);
                 let mut jtj = Matrix6::<f64>::zeros();
                 let mut jtr = Vector6::<f64>::zeros();
+                let mut sum = 0.0;
                 for m in kept {
                     let r = (m.0 - m.1).dot(&m.2);
                     let a = (m.0 - centre).cross(&m.2);
                     let j = Vector6::new(a.x, a.y, a.z, m.2.x, m.2.y, m.2.z);
                     jtj += j * j.transpose();
                     jtr += j * r;
+                    sum += r * r;
                 }
-                (
+                Iteration::of_plane_step(
                     trimmed_sum(&scratch.matches, threshold),
-                    solve_plane_step(&jtj, &jtr, &centre),
+                    sum,
+                    plane_step(&jtj, &jtr, &centre),
                 )
             }
         };
+        let (rms, step) = (it.rms, it.step);
         if rms < best.rms {
             best.model_from_data = t;
             best.rms = rms;
         }
-        let converged = rms < RMS_FLOOR
-            || (prev.is_finite() && ((prev - rms) / prev) < opts.relative_tolerance);
+        let converged = it.converged(prev, opts.relative_tolerance);
         if converged || iterations >= opts.max_iterations || step.is_none() || arrived(&t) {
             best.iterations = iterations;
             best.converged = converged;
@@ -607,5 +681,52 @@ mod tests {
         // A predicate nothing meets is the plain run.
         let never = icp_trimmed_until(&surface, &data, &init, &opts, 0.8, &mut scratch, |_| false);
         assert_eq!(never, full);
+    }
+
+    #[test]
+    fn the_predicted_change_is_what_the_next_iteration_measures() {
+        let model = blob();
+        let surface = Surface::new(&model).unwrap();
+        let tris = model.triangles.as_ref().unwrap();
+        // Triangle centroids lifted off the mesh by a deterministic ±50 µm pattern: a minimum
+        // whose RMS is not zero.
+        let data: Vec<_> = tris
+            .iter()
+            .step_by(7)
+            .enumerate()
+            .map(|(k, t)| {
+                let [a, b, c] = t.map(|i| model.points[i as usize].coords);
+                let n = (b - a).cross(&(c - a)).normalize();
+                let lift = if k % 2 == 0 { 5e-5 } else { -5e-5 };
+                truth().inverse() * Point3::from((a + b + c) / 3.0 + n * lift)
+            })
+            .collect();
+        let centroid = crate::geometry::centroid(&data);
+        let measure = |t: &Isometry3<f64>| {
+            let mut closest = |_: usize, p: &Point3<f64>| surface.closest(p, Matching::Triangles);
+            point_to_plane_step(&data, t, &(t * centroid), &mut closest)
+        };
+        // From 0.05° and 20 µm off: the step's own prediction against the next measurement
+        // (measured: 0.0407566 predicted, 0.0407569 measured; then 1.29277e-10 and 1.29279e-10).
+        let mut t = Isometry3::new(
+            Vector3::new(2e-5, -1e-5, 1e-5),
+            Vector3::new(4e-4, -6e-4, 5e-4),
+        ) * truth();
+        for _ in 0..2 {
+            let it = measure(&t);
+            let next = it.step.unwrap() * t;
+            let measured = (it.rms - measure(&next).rms) / it.rms;
+            assert!(it.predicted_change > 0.0);
+            assert!(
+                (it.predicted_change - measured).abs() <= 0.05 * it.predicted_change + 1e-9,
+                "predicted {} measured {measured}",
+                it.predicted_change
+            );
+            t = next;
+        }
+        // And at the minimum the prediction stops the run before the confirming iteration.
+        let it = measure(&t);
+        assert!(it.predicted_change < 1e-6, "{}", it.predicted_change);
+        assert!(it.converged(f64::INFINITY, 1e-6));
     }
 }
