@@ -170,8 +170,13 @@ pub struct BoneSlot {
     pub alive: bool,
     /// Heartbeat age at the last update, ns.
     pub heartbeat_age_ns: u64,
-    /// The loss of the publisher was reported and it has not come back since.
+    /// The loss of the publisher was reported and it has not come back since. It comes back
+    /// with a valid message taken after the loss, from a live link: the link alone is the
+    /// *service's* publisher, which may be another process than the one `latest` came from
+    /// (one whose messages are refused says nothing for `latest`).
     pub lost: bool,
+    /// A valid message was taken since the loss was reported.
+    pub confirmed_since_loss: bool,
     /// The supervisor's verdict was too old at the last update.
     pub supervisor_stale: bool,
     /// The publisher has been seen alive at least once. Until then a dead link is "not yet
@@ -181,6 +186,12 @@ pub struct BoneSlot {
 }
 
 impl BoneSlot {
+    /// The publisher of `latest` is alive: the link is, and no loss was reported since that
+    /// the publisher has not come back from (see [`BoneSlot::lost`]).
+    pub fn publisher_alive(&self) -> bool {
+        self.alive && !self.lost
+    }
+
     /// A registration other than the one in use (another identity) is the newest.
     pub fn superseded(&self) -> bool {
         match (self.latest, self.in_use) {
@@ -267,6 +278,7 @@ impl RegistrationIntake {
                         } else {
                             slot.last_seen_ns = Some(now_ns);
                             slot.last_rejection = None;
+                            slot.confirmed_since_loss = true;
                             if previous.is_some() && !same_publisher {
                                 let _ = events.push(IntakeEvent::PublisherChanged {
                                     bone,
@@ -297,8 +309,9 @@ impl RegistrationIntake {
             slot.ever_alive |= alive;
             if !slot.lost && !alive && slot.ever_alive && slot.latest.is_some() {
                 slot.lost = true;
+                slot.confirmed_since_loss = false;
                 let _ = events.push(IntakeEvent::PublisherLost(bone));
-            } else if slot.lost && alive {
+            } else if slot.lost && alive && slot.confirmed_since_loss {
                 slot.lost = false;
                 let _ = events.push(IntakeEvent::PublisherBack(bone));
             }
@@ -311,7 +324,7 @@ impl RegistrationIntake {
     pub fn all_usable(&self) -> bool {
         self.required().all(|b| {
             let s = self.slot(b);
-            s.latest.is_some() && s.alive
+            s.latest.is_some() && s.publisher_alive()
         })
     }
 
@@ -697,7 +710,11 @@ mod tests {
             &[IntakeEvent::PublisherLost(Bone::Tibia)]
         );
         assert!(!intake.all_usable());
+        // A live link alone is not the publisher back: its next heartbeat is.
         src.set_link(Bone::Tibia, LinkStatus::FRESH);
+        assert!(intake.update(&mut src, 2).is_empty());
+        assert!(!intake.all_usable());
+        src.publish(Bone::Tibia, msg(Bone::Tibia, 1));
         assert_eq!(
             intake.update(&mut src, 2).as_slice(),
             &[IntakeEvent::PublisherBack(Bone::Tibia)]
@@ -751,12 +768,71 @@ mod tests {
         assert!(!intake.all_usable());
         assert!(intake.slot(Bone::Tibia).supervisor_stale);
         assert!(intake.update(&mut src, 3).is_empty(), "reported once");
+        // The supervisor writes again and relays the publisher's next heartbeat.
         src.set_link(Bone::Tibia, LinkStatus::FRESH);
+        src.publish(Bone::Tibia, msg(Bone::Tibia, 1));
         assert_eq!(
             intake.update(&mut src, 4).as_slice(),
             &[IntakeEvent::PublisherBack(Bone::Tibia)]
         );
         assert!(intake.all_usable());
+    }
+
+    #[test]
+    fn a_lost_publishers_registration_is_not_revived_by_another_publishers_refused_one() {
+        // Publisher A's registration is in use; A ends; B starts on the bone's service (the
+        // link is alive again) but its result is refused (marked invalid, or of a model the
+        // plan does not name). A's registration must not become usable again: its publisher
+        // is gone, and the live one disowns it.
+        let mut src = FixedRegistrations::new();
+        let mut intake = RegistrationIntake::new(&bound(&[Bone::Femur]), 500_000_000);
+        let first = from(A, Bone::Femur, 0.0, 1);
+        src.publish(Bone::Femur, first);
+        intake.update(&mut src, 0);
+        intake.take_all_into_use();
+        assert!(intake.all_usable());
+        src.set_link(
+            Bone::Femur,
+            LinkStatus {
+                alive: false,
+                ..LinkStatus::FRESH
+            },
+        );
+        assert_eq!(
+            intake.update(&mut src, 1).as_slice(),
+            &[IntakeEvent::PublisherLost(Bone::Femur)]
+        );
+        src.set_link(Bone::Femur, LinkStatus::FRESH);
+        let mut invalid = from(B, Bone::Femur, 3.0, 1);
+        invalid.flags &= !wire::FLAG_VALID;
+        invalid.checksum = invalid.compute_checksum();
+        let mut other = summary(Bone::Femur, 0.5);
+        other.model = ModelId::of_bytes(b"another patient's femur");
+        let wrong_model = RegistrationMsg::new(&other, B, 2, 1, 0);
+        for (t, refused) in [(2, invalid), (3, wrong_model), (4, invalid)] {
+            src.publish(Bone::Femur, refused);
+            let ev = intake.update(&mut src, t);
+            assert!(
+                !ev.contains(&IntakeEvent::PublisherBack(Bone::Femur)),
+                "{ev:?}"
+            );
+            assert!(!intake.all_usable());
+            assert!(!intake.slot(Bone::Femur).publisher_alive());
+            assert_eq!(
+                intake.slot(Bone::Femur).latest.map(|r| r.id),
+                Some(id_of(&first))
+            );
+        }
+        // B then publishes the identical registration (the same data registered again): the
+        // same registration, from a live publisher.
+        src.publish(Bone::Femur, from(B, Bone::Femur, 0.0, 3));
+        let ev = intake.update(&mut src, 5);
+        assert!(
+            ev.contains(&IntakeEvent::PublisherBack(Bone::Femur)),
+            "{ev:?}"
+        );
+        assert!(intake.all_usable());
+        assert!(!intake.slot(Bone::Femur).superseded());
     }
 
     #[test]

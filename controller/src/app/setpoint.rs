@@ -316,7 +316,7 @@ impl Controller {
         RegistrationStatus {
             present: true,
             age_cycles: (slot.heartbeat_age_ns / period_ns.max(1)).min(u64::from(u32::MAX)) as u32,
-            publisher_alive: slot.alive,
+            publisher_alive: slot.publisher_alive(),
             id: r.id,
             bone: bone.index() as u8,
             robot_from_ct: r.robot_from_ct.to_homogeneous(),
