@@ -545,3 +545,106 @@ fn a_fault_reset_while_the_arm_brakes_and_resumed_at_rest_finishes_the_job() {
         report.end
     );
 }
+
+/// Ready with the drives powered (`power on`), on a fresh clock.
+fn powered_and_ready(rig: &mut Rig, clock: &mut StepClock) {
+    let mut powered = false;
+    run_on(rig, clock, for_s(1.0), |ctl, now, r| {
+        if r.mode == Mode::Ready && !powered {
+            powered = ctl.command(now, Op::PowerOn).taken;
+        }
+        true
+    });
+    assert!(powered && !rig.ctl.awaiting_power_on());
+    assert_eq!(rig.ctl.mode(), Mode::Ready);
+}
+
+#[test]
+fn a_refused_jog_takes_no_new_force_bias() {
+    // A protective stop with the tool loaded (the burr held against the bone by 30 N): `jog`
+    // is refused there, and a refused command must change nothing — a bias taken now would
+    // hide that load from every later force check.
+    let mut rig = rig_for(&["tibia.toml"]);
+    let mut clock = StepClock::new(1_000_000_000);
+    powered_and_ready(&mut rig, &mut clock);
+    assert!(rig.ctl.command(clock_now(&clock), Op::EStop).taken);
+    rig.ft.set_extra(safety::Wrench {
+        force_n: nalgebra::Vector3::new(0.0, 0.0, 30.0),
+        torque_nm: nalgebra::Vector3::zeros(),
+    });
+    run_on(&mut rig, &mut clock, for_s(0.3), |_, _, _| true);
+    assert_eq!(rig.ctl.mode(), Mode::ProtectiveStop);
+    let bias = rig.ctl.gate().wrench_model().bias_sensor();
+    for mode in [JogMode::Free, JogMode::Translation, JogMode::InPlane] {
+        let reply = rig.ctl.command(clock_now(&clock), Op::JogOn(mode));
+        assert!(!reply.taken, "{reply:?}");
+        assert_eq!(
+            rig.ctl.gate().wrench_model().bias_sensor(),
+            bias,
+            "{mode:?}"
+        );
+    }
+}
+
+#[test]
+fn in_plane_jog_waits_for_a_new_registration_to_be_accepted() {
+    // Ready with one registration; another arrives and is planned: until the operator
+    // accepts it, in-plane jog (whose plane would come from the new registration's plan) is
+    // refused, as `start` is. Free jog needs no plane and stays allowed.
+    let mut rig = rig_for(&["tibia.toml"]);
+    let mut clock = StepClock::new(1_000_000_000);
+    powered_and_ready(&mut rig, &mut clock);
+    let moved =
+        nalgebra::Isometry3::translation(0.003, 0.0, 0.0) * rig.plans[0].plan.default_robot_from_ct;
+    rig.regs.publish(
+        wire::Bone::Tibia,
+        rig::registration(&rig.plans[0], moved, 2),
+    );
+    run_on(&mut rig, &mut clock, for_s(0.3), |_, _, _| true);
+    assert_eq!(rig.ctl.awaiting_acceptance(), Some(wire::Bone::Tibia));
+    let reply = rig
+        .ctl
+        .command(clock_now(&clock), Op::JogOn(JogMode::InPlane));
+    assert!(!reply.taken, "{reply:?}");
+    assert!(reply.text.contains("accepted"), "{reply:?}");
+    assert_ne!(rig.ctl.mode(), Mode::Jog);
+    assert!(
+        rig.ctl
+            .command(clock_now(&clock), Op::JogOn(JogMode::Free))
+            .taken
+    );
+}
+
+#[test]
+fn a_jog_started_with_the_tool_loaded_keeps_its_bias() {
+    // The burr held against the bone by 30 N when the surgeon starts a jog (after a stop,
+    // say): the bias stays what it was, so that the load reads as the push it is. A small
+    // reading (the sensor's drift) is taken as the new bias, as always.
+    let mut rig = rig_for(&["tibia.toml"]);
+    let mut clock = StepClock::new(1_000_000_000);
+    powered_and_ready(&mut rig, &mut clock);
+    let load = |n: f64| safety::Wrench {
+        force_n: nalgebra::Vector3::new(0.0, 0.0, n),
+        torque_nm: nalgebra::Vector3::zeros(),
+    };
+    rig.ft.set_extra(load(30.0));
+    run_on(&mut rig, &mut clock, for_s(0.1), |_, _, _| true);
+    let bias = rig.ctl.gate().wrench_model().bias_sensor();
+    assert!(
+        rig.ctl
+            .command(clock_now(&clock), Op::JogOn(JogMode::Free))
+            .taken
+    );
+    assert_eq!(rig.ctl.gate().wrench_model().bias_sensor(), bias);
+    assert!(notes(&rig).iter().any(|(w, _)| *w == "jog_bias_kept"));
+    assert!(rig.ctl.command(clock_now(&clock), Op::JogOff).taken);
+    rig.ft.set_extra(load(1.5));
+    run_on(&mut rig, &mut clock, for_s(0.1), |_, _, _| true);
+    assert!(
+        rig.ctl
+            .command(clock_now(&clock), Op::JogOn(JogMode::Free))
+            .taken
+    );
+    let drift = rig.ctl.gate().wrench_model().bias_sensor().force_n - bias.force_n;
+    assert!((drift.norm() - 1.5).abs() < 0.1, "{drift:?}");
+}

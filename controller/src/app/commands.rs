@@ -11,9 +11,14 @@ use wire::Bone;
 use super::Controller;
 use crate::modes::{
     Event, JogMode, Mode, OperatorCommand, Outcome as ModeOutcome, Refusal, ShutdownCause,
+    jog_allowed_from,
 };
 use crate::operator::{OperatorPort, Reply};
 use crate::telemetry::Note;
+
+/// A contact force at least this large when a jog starts is a load on the tool, not the
+/// sensor's drift since its last bias (a few newtons at most), N: the bias is kept.
+pub const JOG_LOADED_N: f64 = 10.0;
 
 /// Operator commands handled per cycle at most (the rest wait for the next cycle).
 const COMMANDS_PER_CYCLE: usize = 4;
@@ -123,9 +128,35 @@ impl Controller {
             Op::JogOn(JogMode::InPlane) if self.jog_plane().is_none() => {
                 return self.refuse(now_ns, cmd, "in-plane jog needs a registered plane");
             }
-            Op::JogOn(_) if self.modes.mode() != Mode::Jog => {
-                // The bias is taken with the tool free, before the surgeon pushes.
-                if let Err(e) = self.gate.tare(&self.sensors.wrench.sensor) {
+            // The plane comes from the newest registration's plan: not before it is accepted.
+            Op::JogOn(JogMode::InPlane) if self.modes.awaiting_acceptance().is_some() => {
+                return self.refuse(
+                    now_ns,
+                    cmd,
+                    "a new registration must be accepted before in-plane jog",
+                );
+            }
+            Op::JogOn(_) if jog_allowed_from(self.modes.mode()) => {
+                // The bias is taken with the tool free, before the surgeon pushes; only for a
+                // jog the mode machine will start (a refused command changes nothing), and
+                // only from a fresh sample (a dead sensor's last one is no bias).
+                if self.sensors.wrench_age > self.cfg.gate.freshness.wrench_max_age_cycles {
+                    return self.refuse(now_ns, cmd, "the force sensor's last sample is stale");
+                }
+                // A tool loaded beyond what drift explains (the burr held against the bone
+                // after a stop) keeps the bias it has: taken now, the load's release would
+                // read as a pull and the jog would drive the burr back into the bone by
+                // itself. With the old bias the load reads as the push it is, and the jog
+                // backs the burr out along it.
+                let sensor = &self.sensors.wrench.sensor;
+                let model = self.gate.wrench_model();
+                let load = model
+                    .contact_tool(sensor, self.gate.released_pose())
+                    .force_n
+                    .norm();
+                if model.is_tared() && load > JOG_LOADED_N {
+                    self.log.note(now_ns, Note::JogBiasKept, "", load);
+                } else if let Err(e) = self.gate.tare(sensor) {
                     return self.refuse(now_ns, cmd, safety_error_text(e));
                 }
             }

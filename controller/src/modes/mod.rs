@@ -45,6 +45,12 @@ pub struct ModeMachine {
     jog_mode: JogMode,
 }
 
+/// The modes a jog may start from (the controller tares the force sensor only for a jog that
+/// will start: a refused command changes nothing).
+pub fn jog_allowed_from(mode: Mode) -> bool {
+    matches!(mode, Mode::Idle | Mode::Ready | Mode::Paused | Mode::Done)
+}
+
 impl Default for ModeMachine {
     fn default() -> Self {
         Self::new()
@@ -295,22 +301,16 @@ impl ModeMachine {
                 }
             },
             OperatorCommand::JogOn(m) => match self.mode {
-                Mode::Idle | Mode::Ready | Mode::Paused | Mode::Done => {
-                    self.before_jog = self.mode;
-                    self.jog_mode = m;
-                    self.go(Mode::Jog, cause)
-                }
                 Mode::Jog => {
                     self.jog_mode = m;
                     Outcome::Noted
                 }
-                Mode::Boot
-                | Mode::Executing
-                | Mode::ProtectiveStop
-                | Mode::Fault
-                | Mode::ShuttingDown => {
-                    self.refuse(cmd, "jog is allowed from Idle, Ready, Paused or Done")
+                from if jog_allowed_from(from) => {
+                    self.before_jog = self.mode;
+                    self.jog_mode = m;
+                    self.go(Mode::Jog, cause)
                 }
+                _ => self.refuse(cmd, "jog is allowed from Idle, Ready, Paused or Done"),
             },
             OperatorCommand::JogOff => match self.mode {
                 Mode::Jog => {

@@ -102,6 +102,9 @@ notes! {
     UnattendedOperator = "unattended_operator",
     /// The jog slowed itself before a wall (detail: the wall; value: clearance, mm).
     JogWallLimited = "jog_wall_limited",
+    /// A jog started with the tool loaded kept the force bias it had (value: the contact
+    /// force, N): a bias taken under load would read the load's release as a pull.
+    JogBiasKept = "jog_bias_kept",
     /// The hardware e-stop was pressed or released.
     HardwareEstop = "hardware_estop",
     /// The hardware enabling device was held or released.
