@@ -231,16 +231,28 @@ fn from_outside_the_prism_the_burr_is_drawn_back_in() {
     let mut j = JogRig::at([0.44, 0.0, 0.12, 0.0, 0.0, 0.0]);
     let before = c.boundary_clearance(&j.rig.burr(), 0.003);
     assert!(before < -0.01);
-    // Even pushing outwards, it only ever gets closer to the inside.
+    // Even pushing outwards, it only ever gets closer to the inside; and the burr does not
+    // spin on the way (outside the prism is tissue the plan does not cut: ligaments).
+    let tol = safety::GateConfig::default().cut_tolerance_m;
     let mut prev = before;
+    let mut spun_inside = false;
     for _ in 0..3000 {
         let (_, d) = j.cycle(mode, push(Vector3::x(), 5.0));
         assert!(!d.outcome.is_stop(), "{d:?}");
         let now = c.boundary_clearance(&j.rig.burr(), 0.003);
         assert!(now >= prev - 1e-12);
+        assert!(
+            !d.spindle_on || now >= -tol,
+            "spinning {now} m outside the prism"
+        );
+        spun_inside |= d.spindle_on;
         prev = now;
     }
     assert!(prev > -1e-4, "back at the boundary: {prev}");
+    assert!(
+        spun_inside,
+        "the burr spins again once it is back in the prism"
+    );
 }
 
 #[test]

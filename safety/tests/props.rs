@@ -307,6 +307,16 @@ fn check_output(
                     now
                 );
             }
+            // It spins only on the planned side of the plane and inside the prism, whatever
+            // let it move (coming back in is allowed, cutting on the way is not).
+            if d.spindle_on {
+                prop_assert!(
+                    with_cut && now[2] >= -tol - 1e-12 && now[3] >= -tol - 1e-12,
+                    "spinning at plane {} m, prism {} m",
+                    now[2],
+                    now[3]
+                );
+            }
             // Outside jog (which may draw the burr in), never into the bone — or, where the
             // burr is in already (a jog left it there), no deeper.
             if !jog {

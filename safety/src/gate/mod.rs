@@ -55,6 +55,11 @@ struct StopState {
 struct Released {
     /// Smallest clearance of the released burr, when the candidate's check computed it.
     clearance: Option<f64>,
+    /// The released burr is on the planned side of the cut plane and inside its prism, each
+    /// within the cut tolerance, by its own clearance — not released only because it moved
+    /// back towards them (a burr beyond a limit may always move back in, `margins`). Only
+    /// there may the burr spin.
+    within_cut: bool,
     q: Joints,
     v: Joints,
     qd: Joints,
@@ -375,11 +380,13 @@ impl Gate {
             .clearance
             .unwrap_or_else(|| self.clearances(&r.pose.translation.vector, geo).min());
         // The burr spins only where cutting is allowed and the motion was released: never on
-        // a stop (from its first cycle), a hold or outside a cutting context.
+        // a stop (from its first cycle), a hold or outside a cutting context, nor while the
+        // burr is beyond the plane or the prism (guided back in jog: it must not cut there).
         let spindle = matches!(r.outcome, Outcome::Pass | Outcome::Scale)
             && self.stop.is_none()
             && input.context.allows_cutting()
-            && geo.cut.is_some();
+            && geo.cut.is_some()
+            && r.within_cut;
         let (first, latched, phase, elapsed) = match self.stop {
             Some(s) => (
                 Some(s.first),

@@ -482,8 +482,10 @@ impl Gate {
 
     fn released(&self, e: Eval, s: f64, scale_reasons: ReasonSet) -> Released {
         let pass = s >= 1.0;
+        let tol = self.cfg.cut_tolerance_m;
         Released {
             clearance: Some(e.clear.min()),
+            within_cut: e.clear.plane >= -tol && e.clear.boundary >= -tol,
             q: e.q,
             v: e.v,
             qd: e.qd,
@@ -536,6 +538,7 @@ impl Gate {
         let moving = v.iter().any(|x| *x != 0.0);
         Released {
             clearance: None,
+            within_cut: false,
             q,
             v,
             qd: v,
@@ -583,6 +586,7 @@ impl Gate {
         self.stop = Some(s);
         Released {
             clearance: None,
+            within_cut: false,
             q,
             v,
             qd: v,
