@@ -541,17 +541,42 @@ mod tests {
         Isometry3::new(Vector3::new(0.3, -0.1, 0.05), Vector3::new(0.2, 0.1, -0.15))
     }
 
+    /// Every `step`th vertex of `model`, moved into a "robot" frame by the inverse of the truth.
+    fn vertex_data(model: &Model, step: usize) -> Vec<Point3<f64>> {
+        model
+            .points
+            .iter()
+            .step_by(step)
+            .map(|p| truth().inverse() * p)
+            .collect()
+    }
+
+    /// The centroid of every `step`th triangle of `model` (on the mesh, not at a vertex),
+    /// lifted off it along the face normal by `lift(k)` for the `k`th, in the "robot" frame.
+    fn centroid_data(model: &Model, step: usize, lift: impl Fn(usize) -> f64) -> Vec<Point3<f64>> {
+        let tris = model.triangles.as_ref().unwrap();
+        tris.iter()
+            .step_by(step)
+            .enumerate()
+            .map(|(k, t)| {
+                let [a, b, c] = t.map(|i| model.points[i as usize].coords);
+                let centre = (a + b + c) / 3.0;
+                let h = lift(k);
+                let p = if h == 0.0 {
+                    centre
+                } else {
+                    centre + (b - a).cross(&(c - a)).normalize() * h
+                };
+                truth().inverse() * Point3::from(p)
+            })
+            .collect()
+    }
+
     #[test]
     fn point_to_point_recovers_vertex_data_exactly() {
         let model = blob();
         let surface = Surface::new(&model).unwrap();
-        // Data: every 13th vertex, moved into a "robot" frame by the inverse of the truth.
-        let data: Vec<_> = model
-            .points
-            .iter()
-            .step_by(13)
-            .map(|p| truth().inverse() * p)
-            .collect();
+        let data = vertex_data(&model, 13);
         let perturb = Isometry3::new(
             Vector3::new(0.004, 0.002, -0.003),
             Vector3::new(0.05, -0.04, 0.06),
@@ -579,16 +604,7 @@ mod tests {
     fn point_to_plane_recovers_data_on_the_triangles() {
         let model = blob();
         let surface = Surface::new(&model).unwrap();
-        let tris = model.triangles.as_ref().unwrap();
-        // Data: triangle centroids (on the mesh, not at vertices).
-        let data: Vec<_> = tris
-            .iter()
-            .step_by(29)
-            .map(|t| {
-                let [a, b, c] = t.map(|i| model.points[i as usize].coords);
-                truth().inverse() * Point3::from((a + b + c) / 3.0)
-            })
-            .collect();
+        let data = centroid_data(&model, 29, |_| 0.0);
         let perturb = Isometry3::new(
             Vector3::new(0.003, -0.002, 0.002),
             Vector3::new(-0.04, 0.03, 0.05),
@@ -638,12 +654,7 @@ mod tests {
     fn a_trimmed_run_stops_where_it_arrives_and_not_before() {
         let model = blob();
         let surface = Surface::new(&model).unwrap();
-        let data: Vec<_> = model
-            .points
-            .iter()
-            .step_by(11)
-            .map(|p| truth().inverse() * p)
-            .collect();
+        let data = vertex_data(&model, 11);
         let init = Isometry3::new(
             Vector3::new(0.003, -0.002, 0.002),
             Vector3::new(0.1, -0.08, 0.06),
@@ -687,20 +698,9 @@ mod tests {
     fn the_predicted_change_is_what_the_next_iteration_measures() {
         let model = blob();
         let surface = Surface::new(&model).unwrap();
-        let tris = model.triangles.as_ref().unwrap();
         // Triangle centroids lifted off the mesh by a deterministic ±50 µm pattern: a minimum
         // whose RMS is not zero.
-        let data: Vec<_> = tris
-            .iter()
-            .step_by(7)
-            .enumerate()
-            .map(|(k, t)| {
-                let [a, b, c] = t.map(|i| model.points[i as usize].coords);
-                let n = (b - a).cross(&(c - a)).normalize();
-                let lift = if k % 2 == 0 { 5e-5 } else { -5e-5 };
-                truth().inverse() * Point3::from((a + b + c) / 3.0 + n * lift)
-            })
-            .collect();
+        let data = centroid_data(&model, 7, |k| if k % 2 == 0 { 5e-5 } else { -5e-5 });
         let centroid = crate::geometry::centroid(&data);
         let measure = |t: &Isometry3<f64>| {
             let mut closest = |_: usize, p: &Point3<f64>| surface.closest(p, Matching::Triangles);
