@@ -648,3 +648,96 @@ fn a_jog_started_with_the_tool_loaded_keeps_its_bias() {
     let drift = rig.ctl.gate().wrench_model().bias_sensor().force_n - bias.force_n;
     assert!((drift.norm() - 1.5).abs() < 0.1, "{drift:?}");
 }
+
+/// A bone-motion monitor on the tibia at 100 Hz: still until `moved_from_ns`, then the bone
+/// 1 mm off its registered place.
+struct SlippingMonitor {
+    moved_from_ns: u64,
+    next_ns: u64,
+    seq: u32,
+}
+
+impl controller::hw::BoneMonitor for SlippingMonitor {
+    type Error = controller::hw::NoMonitorError;
+    fn fitted(&self, bone: u8) -> bool {
+        bone == 1
+    }
+    fn read(
+        &mut self,
+        now_ns: u64,
+    ) -> Result<Option<controller::hw::BoneReferenceSample>, Self::Error> {
+        if now_ns < self.next_ns {
+            return Ok(None);
+        }
+        self.next_ns = now_ns + 10_000_000;
+        self.seq += 1;
+        let x = if now_ns >= self.moved_from_ns {
+            1e-3
+        } else {
+            0.0
+        };
+        Ok(Some(controller::hw::BoneReferenceSample {
+            bone: 1,
+            robot_from_reference: nalgebra::Isometry3::translation(x, 0.0, 0.0),
+            stamp_ns: now_ns,
+            seq: self.seq,
+        }))
+    }
+}
+
+#[test]
+fn a_bone_that_moved_during_an_in_plane_jog_keeps_its_stop_while_it_stays_moved() {
+    // Before any job: an in-plane jog, the tibia slips 1 mm, the gate stops on bone_motion.
+    // Standing still in the stop the gate must still watch that bone, so that `reset` is
+    // refused while the bone stays moved (docs/safety.md: reset waits for the bone).
+    let mut rig = rig_for(&["tibia.toml"]);
+    let t0 = 1_000_000_000;
+    let mut clock = StepClock::new(t0);
+    let mut monitor = SlippingMonitor {
+        moved_from_ns: t0 + 1_500_000_000,
+        next_ns: 0,
+        seq: 0,
+    };
+    let (mut jogging, mut stopped_at, mut resets) = (false, None, Vec::new());
+    let mut io = Io {
+        robot: &mut rig.arm,
+        ft: &mut rig.ft,
+        registrations: &mut rig.regs,
+        bone_monitor: &mut monitor,
+    };
+    run_loop(
+        &mut rig.ctl,
+        &mut clock,
+        &mut io,
+        for_s(4.0),
+        &mut Script {
+            f: |ctl: &mut Controller, now: u64, r: &StepReport| {
+                if ctl.awaiting_power_on() && r.mode == Mode::Ready {
+                    assert!(ctl.command(now, Op::PowerOn).taken);
+                    assert!(ctl.command(now, Op::EnableHeld).taken);
+                } else if r.mode == Mode::Ready && !jogging {
+                    let reply = ctl.command(now, Op::JogOn(JogMode::InPlane));
+                    assert!(reply.taken, "{reply:?}");
+                    jogging = true;
+                }
+                if jogging && r.decision.outcome.is_stop() && stopped_at.is_none() {
+                    assert_eq!(r.decision.first, Some(Reason::BoneMotion));
+                    stopped_at = Some(now);
+                }
+                if let Some(t) = stopped_at
+                    && now > t + 1_000_000_000
+                    && resets.len() < 5
+                {
+                    resets.push(ctl.command(now, Op::Reset));
+                }
+                true
+            },
+        },
+    );
+    assert!(jogging && stopped_at.is_some(), "no bone-motion stop");
+    assert_eq!(resets.len(), 5);
+    for r in &resets {
+        assert!(!r.taken, "reset accepted with the bone still moved: {r:?}");
+    }
+    assert_eq!(rig.ctl.mode(), Mode::ProtectiveStop);
+}

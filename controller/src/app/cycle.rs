@@ -114,6 +114,9 @@ pub struct Controller {
     pub(super) shutdown: Option<Shutdown>,
     /// The jog's `jog_wall_limited` episodes.
     pub(super) jog_wall: JogWallEpisodes,
+    /// The bone the in-plane jog moves against, kept in the stop the jog ended in (until the
+    /// reset): standing still there with no job, the gate still watches that bone.
+    pub(super) jog_bone: Option<Bone>,
     pub(super) cycle: u64,
     /// Telemetry, with the loop time it counts from.
     pub(super) log: EventLog,
@@ -180,6 +183,7 @@ impl Controller {
             inputs,
             shutdown: None,
             jog_wall: JogWallEpisodes::default(),
+            jog_bone: None,
             cycle: 0,
             log: EventLog::new(telemetry),
             operator,

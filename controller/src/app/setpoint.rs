@@ -131,6 +131,10 @@ impl Controller {
         robot: &mut R,
     ) -> Decision {
         let mode = self.modes.mode();
+        // The jog's bone outlives the jog only into the stop it ended in, until the reset.
+        if !matches!(mode, Mode::Jog | Mode::ProtectiveStop | Mode::Fault) {
+            self.jog_bone = None;
+        }
         let q_released = *self.gate.released_q();
         // In-plane jog's constraint: a copy (heapless, no allocation) the setpoint borrows.
         let jog_constraint: Option<CutConstraint> = if mode == Mode::Jog {
@@ -151,8 +155,11 @@ impl Controller {
         // in progress: a bone that moved while the arm stood is a moved bone, and a stop
         // raised first by another sensor must also know it (bone motion asks for a new
         // registration).
+        // With no job that is the bone the in-plane jog moved against, in the jog and in the
+        // stop it ended in: a stop raised for a moved bone is not reset while the bone stays
+        // moved.
         let reg_bone = match sp.bone {
-            None if !moving => self.exec.progress().map(|p| p.0),
+            None if !moving => self.exec.progress().map(|p| p.0).or(self.jog_bone),
             b => b,
         };
         // The bones' volumes, placed by the registrations in use (before the job, the newest):
@@ -265,6 +272,9 @@ impl Controller {
                 .or(self.order.first().copied()),
             safety::JogMode::Free | safety::JogMode::TranslationOnly => None,
         };
+        if bone.is_some() {
+            self.jog_bone = bone;
+        }
         let mut sp = Setpoint {
             context: MotionContext::Jog(jog_mode),
             bone,
