@@ -409,14 +409,27 @@ fn with_hardware_inputs_software_may_press_the_estop_but_not_release_it_nor_enab
     }
 }
 
-/// A bone-motion monitor on the tibia that is silent until `from_ns`, then still at 100 Hz.
-struct LateMonitor {
+/// A bone-motion monitor on the tibia at 100 Hz: silent until `from_ns`, then still until
+/// `moved_from_ns`, then the bone 1 mm off its registered place.
+struct TibiaMonitor {
     from_ns: u64,
+    moved_from_ns: u64,
     next_ns: u64,
     seq: u32,
 }
 
-impl controller::hw::BoneMonitor for LateMonitor {
+impl TibiaMonitor {
+    fn new(from_ns: u64, moved_from_ns: u64) -> Self {
+        TibiaMonitor {
+            from_ns,
+            moved_from_ns,
+            next_ns: 0,
+            seq: 0,
+        }
+    }
+}
+
+impl controller::hw::BoneMonitor for TibiaMonitor {
     type Error = controller::hw::NoMonitorError;
     fn fitted(&self, bone: u8) -> bool {
         bone == 1
@@ -430,9 +443,14 @@ impl controller::hw::BoneMonitor for LateMonitor {
         }
         self.next_ns = now_ns + 10_000_000;
         self.seq += 1;
+        let x = if now_ns >= self.moved_from_ns {
+            1e-3
+        } else {
+            0.0
+        };
         Ok(Some(controller::hw::BoneReferenceSample {
             bone: 1,
-            robot_from_reference: nalgebra::Isometry3::identity(),
+            robot_from_reference: nalgebra::Isometry3::translation(x, 0.0, 0.0),
             stamp_ns: now_ns,
             seq: self.seq,
         }))
@@ -447,11 +465,7 @@ fn the_job_is_not_ready_until_the_fitted_bone_monitor_delivers() {
     let mut rig = rig_for(&["tibia.toml"]);
     let t0 = 1_000_000_000;
     let mut clock = StepClock::new(t0);
-    let mut monitor = LateMonitor {
-        from_ns: t0 + 2_000_000_000,
-        next_ns: 0,
-        seq: 0,
-    };
+    let mut monitor = TibiaMonitor::new(t0 + 2_000_000_000, u64::MAX);
     let mut ready_at = None;
     let mut io = Io {
         robot: &mut rig.arm,
@@ -649,42 +663,6 @@ fn a_jog_started_with_the_tool_loaded_keeps_its_bias() {
     assert!((drift.norm() - 1.5).abs() < 0.1, "{drift:?}");
 }
 
-/// A bone-motion monitor on the tibia at 100 Hz: still until `moved_from_ns`, then the bone
-/// 1 mm off its registered place.
-struct SlippingMonitor {
-    moved_from_ns: u64,
-    next_ns: u64,
-    seq: u32,
-}
-
-impl controller::hw::BoneMonitor for SlippingMonitor {
-    type Error = controller::hw::NoMonitorError;
-    fn fitted(&self, bone: u8) -> bool {
-        bone == 1
-    }
-    fn read(
-        &mut self,
-        now_ns: u64,
-    ) -> Result<Option<controller::hw::BoneReferenceSample>, Self::Error> {
-        if now_ns < self.next_ns {
-            return Ok(None);
-        }
-        self.next_ns = now_ns + 10_000_000;
-        self.seq += 1;
-        let x = if now_ns >= self.moved_from_ns {
-            1e-3
-        } else {
-            0.0
-        };
-        Ok(Some(controller::hw::BoneReferenceSample {
-            bone: 1,
-            robot_from_reference: nalgebra::Isometry3::translation(x, 0.0, 0.0),
-            stamp_ns: now_ns,
-            seq: self.seq,
-        }))
-    }
-}
-
 #[test]
 fn a_bone_that_moved_during_an_in_plane_jog_keeps_its_stop_while_it_stays_moved() {
     // Before any job: an in-plane jog, the tibia slips 1 mm, the gate stops on bone_motion.
@@ -693,11 +671,7 @@ fn a_bone_that_moved_during_an_in_plane_jog_keeps_its_stop_while_it_stays_moved(
     let mut rig = rig_for(&["tibia.toml"]);
     let t0 = 1_000_000_000;
     let mut clock = StepClock::new(t0);
-    let mut monitor = SlippingMonitor {
-        moved_from_ns: t0 + 1_500_000_000,
-        next_ns: 0,
-        seq: 0,
-    };
+    let mut monitor = TibiaMonitor::new(0, t0 + 1_500_000_000);
     let (mut jogging, mut stopped_at, mut resets) = (false, None, Vec::new());
     let mut io = Io {
         robot: &mut rig.arm,
