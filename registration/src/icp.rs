@@ -119,9 +119,38 @@ pub fn icp_hinted(
     opts: &IcpOptions,
     hints: &mut [Hint],
 ) -> IcpOutcome {
+    let data_centroid = crate::geometry::centroid(data);
+    run(
+        init,
+        opts,
+        |t| {
+            let mut closest = |i: usize, p: &Point3<f64>| match hints.get_mut(i) {
+                Some(h) => surface.closest_hinted(p, opts.matching, h),
+                None => surface.closest(p, opts.matching),
+            };
+            match opts.metric {
+                Metric::PointToPoint => point_to_point_step(data, t, &mut closest),
+                Metric::PointToPlane => {
+                    point_to_plane_step(data, t, &(t * data_centroid), &mut closest)
+                }
+            }
+        },
+        |_| false,
+    )
+}
+
+/// The loop every ICP run shares: `iterate` matches at the current pose and returns the
+/// iteration there; the run keeps the lowest-RMS pose it matched at and ends when it has
+/// converged, spent its budget, met a degenerate step or `arrived` accepts the pose; else it
+/// takes the step.
+fn run(
+    init: &Isometry3<f64>,
+    opts: &IcpOptions,
+    mut iterate: impl FnMut(&Isometry3<f64>) -> Iteration,
+    arrived: impl Fn(&Isometry3<f64>) -> bool,
+) -> IcpOutcome {
     let mut t = *init;
     let mut prev = f64::INFINITY;
-    let data_centroid = crate::geometry::centroid(data);
     let mut iterations = 0;
     let mut best = IcpOutcome {
         model_from_data: t,
@@ -130,32 +159,24 @@ pub fn icp_hinted(
         converged: false,
     };
     loop {
-        let mut closest = |i: usize, p: &Point3<f64>| match hints.get_mut(i) {
-            Some(h) => surface.closest_hinted(p, opts.matching, h),
-            None => surface.closest(p, opts.matching),
-        };
-        let it = match opts.metric {
-            Metric::PointToPoint => point_to_point_step(data, &t, &mut closest),
-            Metric::PointToPlane => {
-                point_to_plane_step(data, &t, &(t * data_centroid), &mut closest)
-            }
-        };
-        let (rms, step) = (it.rms, it.step);
-        if rms < best.rms {
+        let it = iterate(&t);
+        if it.rms < best.rms {
             best.model_from_data = t;
-            best.rms = rms;
+            best.rms = it.rms;
         }
         let converged = it.converged(prev, opts.relative_tolerance);
-        if converged || iterations >= opts.max_iterations || step.is_none() {
-            best.iterations = iterations;
-            best.converged = converged;
-            return best;
+        match it.step {
+            Some(step) if !converged && iterations < opts.max_iterations && !arrived(&t) => {
+                t = step * t;
+                prev = it.rms;
+                iterations += 1;
+            }
+            _ => {
+                best.iterations = iterations;
+                best.converged = converged;
+                return best;
+            }
         }
-        if let Some(step) = step {
-            t = step * t;
-        }
-        prev = rms;
-        iterations += 1;
     }
 }
 
@@ -418,74 +439,63 @@ pub fn icp_trimmed_until(
     scratch: &mut Scratch,
     arrived: impl Fn(&Isometry3<f64>) -> bool,
 ) -> IcpOutcome {
-    let mut t = *init;
-    let mut prev = f64::INFINITY;
-    let mut best = IcpOutcome {
-        model_from_data: t,
-        rms: f64::INFINITY,
-        iterations: 0,
-        converged: false,
-    };
-    let mut iterations = 0;
-    loop {
-        let threshold = scratch.match_all(surface, data, &t, opts, keep);
-        let kept = scratch.matches.iter().filter(|m| m.3 <= threshold);
-        let it = match opts.metric {
-            Metric::PointToPoint => {
-                let mut acc = RigidFitAccumulator::new(
-                    scratch.matches.first().map_or(Point3::origin(), |m| m.0),
-                );
-                for m in kept {
-                    acc.add(&m.0, &m.1);
-                }
-                Iteration {
-                    rms: trimmed_sum(&scratch.matches, threshold),
-                    step: acc.solve(),
-                    predicted_change: f64::INFINITY,
-                }
+    run(
+        init,
+        opts,
+        |t| trimmed_iteration(surface, data, t, opts, keep, scratch),
+        arrived,
+    )
+}
+
+/// One trimmed iteration at `t`: every point matched, the step from the best `keep` share.
+fn trimmed_iteration(
+    surface: &Surface,
+    data: &[Point3<f64>],
+    t: &Isometry3<f64>,
+    opts: &IcpOptions,
+    keep: f64,
+    scratch: &mut Scratch,
+) -> Iteration {
+    let threshold = scratch.match_all(surface, data, t, opts, keep);
+    let kept = scratch.matches.iter().filter(|m| m.3 <= threshold);
+    match opts.metric {
+        Metric::PointToPoint => {
+            let mut acc =
+                RigidFitAccumulator::new(scratch.matches.first().map_or(Point3::origin(), |m| m.0));
+            for m in kept {
+                acc.add(&m.0, &m.1);
             }
-            Metric::PointToPlane => {
-                let mut centre = Vector3::zeros();
-                let mut n = 0usize;
-                for m in kept.clone() {
-                    centre += m.0.coords;
-                    n += 1;
-                }
-                let centre = Point3::from(centre / n.max(1) as f64);
-                let mut jtj = Matrix6::<f64>::zeros();
-                let mut jtr = Vector6::<f64>::zeros();
-                let mut sum = 0.0;
-                for m in kept {
-                    let r = (m.0 - m.1).dot(&m.2);
-                    let a = (m.0 - centre).cross(&m.2);
-                    let j = Vector6::new(a.x, a.y, a.z, m.2.x, m.2.y, m.2.z);
-                    jtj += j * j.transpose();
-                    jtr += j * r;
-                    sum += r * r;
-                }
-                Iteration::of_plane_step(
-                    trimmed_sum(&scratch.matches, threshold),
-                    sum,
-                    plane_step(&jtj, &jtr, &centre),
-                )
+            Iteration {
+                rms: trimmed_sum(&scratch.matches, threshold),
+                step: acc.solve(),
+                predicted_change: f64::INFINITY,
             }
-        };
-        let (rms, step) = (it.rms, it.step);
-        if rms < best.rms {
-            best.model_from_data = t;
-            best.rms = rms;
         }
-        let converged = it.converged(prev, opts.relative_tolerance);
-        if converged || iterations >= opts.max_iterations || step.is_none() || arrived(&t) {
-            best.iterations = iterations;
-            best.converged = converged;
-            return best;
+        Metric::PointToPlane => {
+            let mut centre = Vector3::zeros();
+            let mut n = 0usize;
+            for m in kept.clone() {
+                centre += m.0.coords;
+                n += 1;
+            }
+            let centre = Point3::from(centre / n.max(1) as f64);
+            let mut jtj = Matrix6::<f64>::zeros();
+            let mut jtr = Vector6::<f64>::zeros();
+            let mut sum = 0.0;
+            for m in kept {
+                let r = (m.0 - m.1).dot(&m.2);
+                let a = (m.0 - centre).cross(&m.2);
+                let j = Vector6::new(a.x, a.y, a.z, m.2.x, m.2.y, m.2.z);
+                jtj += j * j.transpose();
+                jtr += j * r;
+                sum += r * r;
+            }
+            Iteration::of_plane_step(
+                trimmed_sum(&scratch.matches, threshold),
+                sum,
+                plane_step(&jtj, &jtr, &centre),
+            )
         }
-        if let Some(step) = step {
-            t = step * t;
-        }
-        prev = rms;
-        iterations += 1;
     }
 }
 
