@@ -233,10 +233,7 @@ fn em(
                          moved: &mut [Point3<f64>]| {
         for (i, d) in data.iter().enumerate() {
             let p = t * d;
-            let c = match hints.get_mut(i) {
-                Some(h) => surface.closest_hinted(&p, matching, h),
-                None => surface.closest(&p, matching),
-            };
+            let c = surface.closest_by(&p, matching, hints.get_mut(i));
             residuals[i] = (p - c.point).dot(&c.normal);
             normals[i] = c.normal;
             moved[i] = p;

@@ -124,10 +124,8 @@ pub fn icp_hinted(
         init,
         opts,
         |t| {
-            let mut closest = |i: usize, p: &Point3<f64>| match hints.get_mut(i) {
-                Some(h) => surface.closest_hinted(p, opts.matching, h),
-                None => surface.closest(p, opts.matching),
-            };
+            let mut closest =
+                |i: usize, p: &Point3<f64>| surface.closest_by(p, opts.matching, hints.get_mut(i));
             match opts.metric {
                 Metric::PointToPoint => point_to_point_step(data, t, &mut closest),
                 Metric::PointToPlane => {

@@ -502,8 +502,15 @@ impl Surface {
         self.closest_by(q, matching, Some(hint))
     }
 
+    /// [`Surface::closest_hinted`] with a hint, [`Surface::closest`] without one (a run whose
+    /// hint slice is shorter than its data queries the points beyond plainly).
     #[inline]
-    fn closest_by(&self, q: &Point3<f64>, matching: Matching, hint: Option<&mut Hint>) -> Closest {
+    pub(crate) fn closest_by(
+        &self,
+        q: &Point3<f64>,
+        matching: Matching,
+        hint: Option<&mut Hint>,
+    ) -> Closest {
         let v = self.closest_vertex(q);
         match &self.mesh {
             Some(mesh)
