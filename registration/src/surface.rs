@@ -366,19 +366,7 @@ impl Surface {
     /// mesh.
     #[inline]
     pub fn closest_on_triangles(&self, q: &Point3<f64>) -> Closest {
-        self.closest_on_triangles_within(q, f64::INFINITY)
-    }
-
-    /// As [`Surface::closest_on_triangles`], but queries farther than `far` (metres) from every
-    /// vertex get the nearest vertex: far from the surface the exact search visits many
-    /// triangles, and the two answers differ by less than the triangle size.
-    #[inline]
-    pub fn closest_on_triangles_within(&self, q: &Point3<f64>, far: f64) -> Closest {
-        let v = self.closest_vertex(q);
-        if v.distance > far {
-            return v;
-        }
-        self.refine_on_triangles(q, v)
+        self.refine_on_triangles(q, self.closest_vertex(q))
     }
 
     /// The exact closest point on the triangles, from `v`, the nearest vertex to `q` (`v`
