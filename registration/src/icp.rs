@@ -5,7 +5,7 @@
 //! Two step metrics: point-to-point (the paper's; the SVD fit of [`crate::geometry`]) and
 //! point-to-plane (Chen & Medioni; one linearised 6×6 solve per iteration, the rotation rebuilt
 //! exactly from its axis-angle vector). The loop allocates nothing (a run allocates its points'
-//! hints once, `Surface::closest_hinted`).
+//! hints once, `Surface::closest_hinted`; a [`Scratch`] keeps them from run to run).
 
 use crate::geometry::RigidFitAccumulator;
 use crate::surface::{Closest, Hint, Matching, Surface};
@@ -355,6 +355,9 @@ pub struct Scratch {
     matches: Vec<Match>,
     /// The |residual|s, reordered by the quantile selection.
     order: Vec<f64>,
+    /// Per data point, its last query (`Surface::closest_hinted`): the runs that share a
+    /// scratch match the same points, from nearby poses once they converge.
+    hints: Vec<Hint>,
 }
 
 impl Scratch {
@@ -369,9 +372,10 @@ impl Scratch {
     ) -> f64 {
         self.matches.clear();
         self.order.clear();
-        for d in data {
+        self.hints.resize(data.len(), Hint::default());
+        for (d, h) in data.iter().zip(&mut self.hints) {
             let p = t * d;
-            let c = surface.closest(&p, opts.matching);
+            let c = surface.closest_hinted(&p, opts.matching, h);
             let r = residual(opts.metric, &p, &c);
             self.matches.push((p, c.point, c.normal, r));
             self.order.push(r);

@@ -265,7 +265,10 @@ struct Explorer<'a> {
     /// The quick runs: the search's, with a small budget and a loose tolerance.
     quick: IcpOptions,
     keep: f64,
+    /// The runs and scores on all the data.
     scratch: Scratch,
+    /// The quick runs and scores on the subset (each point's hint is its own).
+    sub_scratch: Scratch,
     minima: Vec<Minimum>,
     restarts: usize,
     iterations: usize,
@@ -318,6 +321,7 @@ impl<'a> Explorer<'a> {
             },
             keep: s.keep,
             scratch: Scratch::default(),
+            sub_scratch: Scratch::default(),
             minima: Vec::new(),
             restarts: 0,
             iterations: 0,
@@ -359,7 +363,7 @@ impl<'a> Explorer<'a> {
             pose,
             &self.search,
             self.keep,
-            &mut self.scratch,
+            &mut self.sub_scratch,
         )
     }
 
@@ -382,7 +386,7 @@ impl<'a> Explorer<'a> {
             from,
             &self.quick,
             self.keep,
-            &mut self.scratch,
+            &mut self.sub_scratch,
             near_home,
         );
         self.restarts += 1;

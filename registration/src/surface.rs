@@ -82,11 +82,36 @@ pub struct Closest {
 /// hierarchy while the point has moved less than the margin: the closest point on a triangle
 /// moves by at most as much as the query, so the triangle that was nearest by a margin stays
 /// nearest.
+///
+/// It also keeps the point's nearest vertices ([`NearVertices`]), which answer its next
+/// nearest-vertex query without the kd-tree while it stays near.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Hint {
     /// (the query, its closest triangle, the lower bound on every other triangle's distance).
     last: Option<(Point3<f64>, u32, f64)>,
+    near: Option<NearVertices>,
 }
+
+/// The [`NEAR_VERTICES`] vertices nearest a past query `at`, and `bound`, the distance from
+/// `at` of the farthest of them: every other vertex is at least `bound` from `at`, so at least
+/// `bound − |q − at|` from a query `q`. While the nearest of the kept ones is nearer than that,
+/// it is the nearest vertex of all.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct NearVertices {
+    at: Point3<f64>,
+    ids: [u32; NEAR_VERTICES],
+    bound: f64,
+}
+
+/// Vertices a [`Hint`] keeps for the nearest-vertex certificate.
+const NEAR_VERTICES: usize = 8;
+
+/// How far beyond the nearest vertex a hint keeps vertices (metres).
+const NEAR_REACH: f64 = 5e-4;
+
+/// A point that moved farther than this since its last query (metres) is queried plainly: its
+/// run is still taking large steps, and neighbours found now would not certify the next one.
+const NEAR_RENEW_MOVE: f64 = 5e-4;
 
 /// How far beyond the closest triangle a hinted search looks for the next one (metres): a wider
 /// margin lets a hint stand over a larger move and costs more boxes.
@@ -345,6 +370,88 @@ impl Surface {
         self.spacing
     }
 
+    /// [`Surface::closest_vertex`], from `hint`'s nearest vertices when they certify the
+    /// answer (see [`NearVertices`]), else from the kd-tree, renewing them.
+    #[inline]
+    fn closest_vertex_hinted(&self, q: &Point3<f64>, hint: &mut Hint) -> Closest {
+        let moved = match &hint.near {
+            Some(near) => {
+                let moved = (q - near.at).norm();
+                if near.bound > 0.0 {
+                    // The nearest kept vertex, and the next distinct one's squared distance: a
+                    // tie (two vertices at one place) is left to the kd-tree, whose pick among
+                    // equals is its own.
+                    let (mut best, mut second) = ((f64::INFINITY, u32::MAX), f64::INFINITY);
+                    for &i in &near.ids {
+                        let d2 = (q - self.points[i as usize]).norm_squared();
+                        if d2 < best.0 {
+                            second = best.0;
+                            best = (d2, i);
+                        } else if i != best.1 && d2 < second {
+                            second = d2;
+                        }
+                    }
+                    let d = best.0.sqrt();
+                    if best.0 < second && d + moved + HINT_SLACK < near.bound {
+                        let i = best.1 as usize;
+                        return Closest {
+                            point: self.points[i],
+                            normal: self.normals[i],
+                            distance: d,
+                            vertex: best.1,
+                        };
+                    }
+                }
+                moved
+            }
+            None => f64::INFINITY,
+        };
+        if moved > NEAR_RENEW_MOVE {
+            // Moving fast (a new run's first steps): the neighbours would not last; note where
+            // the point was.
+            hint.near = Some(NearVertices {
+                at: *q,
+                ids: [0; NEAR_VERTICES],
+                bound: 0.0,
+            });
+            return self.closest_vertex(q);
+        }
+        let v = self.closest_vertex(q);
+        let reach = v.distance + NEAR_REACH;
+        let mut ids = [0u32; NEAR_VERTICES];
+        let mut n = 0usize;
+        self.tree
+            .query(&[q.x, q.y, q.z])
+            .within::<SquaredEuclidean<f64>>(reach * reach)
+            .unsorted()
+            .visit(|r| {
+                if n < NEAR_VERTICES {
+                    ids[n] = r.item;
+                }
+                if n == 0 {
+                    // The unused places repeat a vertex kept (the nearest is within reach).
+                    ids = [r.item; NEAR_VERTICES];
+                }
+                n += 1;
+            });
+        hint.near = Some(NearVertices {
+            at: *q,
+            ids,
+            // More vertices within reach than kept: no certificate.
+            bound: if n <= NEAR_VERTICES { reach } else { 0.0 },
+        });
+        v
+    }
+
+    /// [`Surface::closest_vertex`], through `hint` when there is one.
+    #[inline]
+    fn closest_vertex_by(&self, q: &Point3<f64>, hint: Option<&mut Hint>) -> Closest {
+        match hint {
+            Some(h) => self.closest_vertex_hinted(q, h),
+            None => self.closest_vertex(q),
+        }
+    }
+
     /// Nearest model point.
     #[inline]
     pub fn closest_vertex(&self, q: &Point3<f64>) -> Closest {
@@ -418,9 +525,9 @@ impl Surface {
         &self,
         q: &Point3<f64>,
         matching: Matching,
-        hint: Option<&mut Hint>,
+        mut hint: Option<&mut Hint>,
     ) -> (Closest, f64) {
-        let v = self.closest_vertex(q);
+        let v = self.closest_vertex_by(q, hint.as_deref_mut());
         let Some(mesh) = &self.mesh else {
             return (v, self.signed_point_set_distance(q, &v));
         };
@@ -483,8 +590,9 @@ impl Surface {
     }
 
     /// [`Surface::closest`], using and renewing `hint` (this data point's last query; start
-    /// from `Hint::default()`): the same answer, bit for bit, and on a mesh no search of the
-    /// hierarchy while the point stays within its hint's margin.
+    /// from `Hint::default()`): the same answer, bit for bit, with no kd-tree query while the
+    /// point stays among its hint's nearest vertices, and on a mesh no search of the hierarchy
+    /// while it stays within its hint's margin.
     #[inline]
     pub fn closest_hinted(&self, q: &Point3<f64>, matching: Matching, hint: &mut Hint) -> Closest {
         self.closest_by(q, matching, Some(hint))
@@ -497,9 +605,9 @@ impl Surface {
         &self,
         q: &Point3<f64>,
         matching: Matching,
-        hint: Option<&mut Hint>,
+        mut hint: Option<&mut Hint>,
     ) -> Closest {
-        let v = self.closest_vertex(q);
+        let v = self.closest_vertex_by(q, hint.as_deref_mut());
         match &self.mesh {
             Some(mesh)
                 if matching == Matching::Triangles
@@ -525,7 +633,7 @@ impl Surface {
     /// [`Surface::distance_to_surface`], using and renewing `hint` (see
     /// [`Surface::closest_hinted`]).
     pub fn distance_to_surface_hinted(&self, q: &Point3<f64>, hint: &mut Hint) -> f64 {
-        let v = self.closest_vertex(q);
+        let v = self.closest_vertex_hinted(q, hint);
         match &self.mesh {
             None => self.signed_point_set_distance(q, &v).abs(),
             Some(mesh) => self.exact_on_triangles(mesh, q, v, Some(hint)).distance,
@@ -1010,6 +1118,7 @@ mod tests {
         let s = Surface::new(&m).unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let (mut kept, mut steps) = (0, 0);
+        let (mut near_kept, mut near_steps) = (0, 0);
         for _ in 0..100 {
             let mut q = Point3::new(
                 rng.random_range(0.004..0.024),
@@ -1018,7 +1127,8 @@ mod tests {
             );
             let mut hint = Hint::default();
             for k in 0..30 {
-                let step = if k % 10 == 9 { 1e-3 } else { 2e-6 };
+                // Small steps, and steps near and beyond what the vertices' certificate spans.
+                let step = [2e-6, 2e-6, 1e-4, 2e-6, 2.5e-4, 2e-6, 4e-4, 2e-6, 6e-4, 1e-3][k % 10];
                 q += nalgebra::Vector3::new(
                     rng.random_range(-step..step),
                     rng.random_range(-step..step),
@@ -1045,13 +1155,21 @@ mod tests {
                 s.closest_hinted(&q, Matching::Triangles, &mut hint);
                 if step < 1e-5 && before.last.is_some() {
                     steps += 1;
-                    kept += usize::from(hint == before);
+                    kept += usize::from(hint.last == before.last);
+                }
+                if step < 1e-5 && before.near.is_some_and(|n| n.bound > 0.0) {
+                    near_steps += 1;
+                    near_kept += usize::from(hint.near == before.near);
                 }
             }
         }
         assert!(
             kept * 3 > steps,
             "{kept} of {steps} small steps kept their hint"
+        );
+        assert!(
+            near_kept * 3 > near_steps * 2,
+            "{near_kept} of {near_steps} small steps kept their nearest vertices"
         );
     }
 
