@@ -715,3 +715,152 @@ fn a_bone_that_moved_during_an_in_plane_jog_keeps_its_stop_while_it_stays_moved(
     }
     assert_eq!(rig.ctl.mode(), Mode::ProtectiveStop);
 }
+
+/// The trajectory time of a job following its path (`None` in any other phase).
+fn follow_s(ctl: &Controller) -> Option<f64> {
+    match ctl.phase() {
+        controller::app::exec::Phase::Follow { s, .. } => Some(*s),
+        _ => None,
+    }
+}
+
+/// The fastest joint's released speed, rad/s.
+fn joint_speed(ctl: &Controller) -> f64 {
+    ctl.gate()
+        .released_qd()
+        .iter()
+        .fold(0.0_f64, |a, v| a.max(v.abs()))
+}
+
+/// Executing the short tibial job 10 s in, then `pause`d and 50 ms into its ramp down.
+fn paused_mid_ramp() -> (Rig, StepClock) {
+    let mut rig = rig_for(&["tibia_short.toml"]);
+    let mut clock = StepClock::new(1_000_000_000);
+    run_on(&mut rig, &mut clock, for_s(10.0), |ctl, now, r| {
+        start_when_ready(ctl, now, r);
+        true
+    });
+    assert_eq!(rig.ctl.mode(), Mode::Executing);
+    assert!(follow_s(&rig.ctl).is_some(), "{:?}", rig.ctl.phase());
+    assert!(rig.ctl.command(clock_now(&clock), Op::Pause).taken);
+    run_on(&mut rig, &mut clock, for_s(0.05), |_, _, _| true);
+    assert_eq!(rig.ctl.mode(), Mode::Paused);
+    assert!(joint_speed(&rig.ctl) > 1e-4, "the ramp is over already");
+    (rig, clock)
+}
+
+#[test]
+fn a_jog_waits_for_the_pause_to_come_to_rest_and_after_it_only_resume_moves_the_job() {
+    // A jog entered while the pause still ramped the job down along its path froze the ramp
+    // where it was; `jog off` returned to `Paused` with the ramp up, and the job went on along
+    // its path by itself from wherever the jog had left the arm, spindle on, no `resume` given.
+    let (mut rig, mut clock) = paused_mid_ramp();
+    for mode in [JogMode::Free, JogMode::Translation, JogMode::InPlane] {
+        let reply = rig.ctl.command(clock_now(&clock), Op::JogOn(mode));
+        assert!(!reply.taken, "{mode:?} taken mid-ramp: {reply:?}");
+        assert_eq!(reply.text, "the arm is still coming to rest");
+    }
+    // At rest, the jog is taken; the surgeon lets go; `jog off` returns to the pause at rest.
+    run_on(&mut rig, &mut clock, for_s(0.5), |_, _, _| true);
+    assert_eq!(joint_speed(&rig.ctl), 0.0);
+    assert!(
+        rig.ctl
+            .command(clock_now(&clock), Op::JogOn(JogMode::Free))
+            .taken
+    );
+    run_on(&mut rig, &mut clock, for_s(0.5), |_, _, _| true);
+    assert_eq!(rig.ctl.mode(), Mode::Jog);
+    assert!(rig.ctl.command(clock_now(&clock), Op::JogOff).taken);
+    let s0 = follow_s(&rig.ctl);
+    run_on(&mut rig, &mut clock, for_s(1.0), |_, _, r| {
+        assert_eq!(r.mode, Mode::Paused);
+        assert!(!r.decision.outcome.is_stop(), "{:?}", r.decision);
+        assert_eq!(r.decision.tcp_speed_m_s, 0.0, "the job moved by itself");
+        true
+    });
+    assert_eq!(follow_s(&rig.ctl), s0);
+    // `resume` rejoins the path and the job goes on to its end.
+    assert!(rig.ctl.command(clock_now(&clock), Op::Resume).taken);
+    run_on(&mut rig, &mut clock, for_s(60.0), |_, _, r| {
+        r.mode != Mode::Done
+    });
+    assert_eq!(
+        rig.ctl.mode(),
+        Mode::Done,
+        "{:?}",
+        rig.ctl.gate().stop_reason()
+    );
+}
+
+#[test]
+fn a_registration_hazard_in_a_pause_still_ramping_down_halts_the_job_at_once() {
+    // The publisher is lost 50 ms into a pause's ramp: the job's clock stops there and then
+    // (the gate holds the arm where it is), as it does for a hazard while executing. Before,
+    // `Paused` took the hazard as nothing, the ramp carried the path on for the rest of its
+    // 0.3 s with a registration nobody vouched for, and the gate ended it in a protective stop.
+    let (mut rig, mut clock) = paused_mid_ramp();
+    let _ = notes(&rig);
+    rig.regs.set_link(
+        wire::Bone::Tibia,
+        controller::registration_intake::LinkStatus {
+            alive: false,
+            ..controller::registration_intake::LinkStatus::FRESH
+        },
+    );
+    let one_cycle = LoopLimits {
+        max_cycles: Some(1),
+        ..LoopLimits::default()
+    };
+    run_on(&mut rig, &mut clock, one_cycle, |_, _, _| true);
+    assert!(
+        notes(&rig).contains(&("registration_publisher_lost", "tibia")),
+        "the loss was not taken in the cycle after it"
+    );
+    let at_hazard = follow_s(&rig.ctl);
+    assert!(at_hazard.is_some(), "{:?}", rig.ctl.phase());
+    run_on(&mut rig, &mut clock, for_s(1.0), |ctl, _, r| {
+        assert_ne!(r.mode, Mode::ProtectiveStop, "{:?}", r.decision);
+        assert_eq!(
+            follow_s(ctl),
+            at_hazard,
+            "the path went on after the hazard"
+        );
+        true
+    });
+    assert_eq!(rig.ctl.mode(), Mode::Paused);
+}
+
+#[test]
+fn a_pause_in_the_jobs_last_moments_ends_in_done() {
+    // The pause ramp carries the path about 0.15 s of trajectory time on: paused closer than
+    // that to the end, the job finishes in `Paused`. The mode machine took that as nothing,
+    // `resume` then went to `Executing` with nothing left to follow, and the job never reached
+    // `Done` (`--until-done` never ended; `abort` was the only way out, as an aborted job).
+    let run = |pause_at: Option<f64>| {
+        let mut rig = rig_for(&["tibia_short.toml"]);
+        let mut clock = StepClock::new(1_000_000_000);
+        let (mut last_s, mut paused, mut modes) = (0.0_f64, false, Vec::new());
+        run_on(&mut rig, &mut clock, for_s(120.0), |ctl, now, r| {
+            start_when_ready(ctl, now, r);
+            if let Some(s) = follow_s(ctl) {
+                last_s = last_s.max(s);
+                if pause_at.is_some_and(|at| s > at) && !paused {
+                    paused = ctl.command(now, Op::Pause).taken;
+                }
+            }
+            if paused && r.mode == Mode::Paused {
+                ctl.command(now, Op::Resume);
+            }
+            if modes.last() != Some(&r.mode) {
+                modes.push(r.mode);
+            }
+            r.mode != Mode::Done
+        });
+        (rig.ctl.mode(), last_s, paused, modes)
+    };
+    let (mode, end_s, _, _) = run(None);
+    assert_eq!(mode, Mode::Done);
+    let (mode, _, paused, modes) = run(Some(end_s - 0.05));
+    assert!(paused, "never paused near the end ({end_s} s)");
+    assert_eq!(mode, Mode::Done, "{modes:?}");
+}

@@ -136,6 +136,16 @@ impl Controller {
                     "a new registration must be accepted before in-plane jog",
                 );
             }
+            // A jog starts from rest, as `resume` does: entered while a pause still ramped the
+            // job down along its path, it froze the ramp, and `jog off` let the job run on by
+            // itself from wherever the jog had left the arm.
+            Op::JogOn(_)
+                if jog_allowed_from(self.modes.mode())
+                    && (self.exec.moving(self.modes.mode())
+                        || self.gate.released_qd().iter().any(|v| *v != 0.0)) =>
+            {
+                return self.refuse(now_ns, cmd, "the arm is still coming to rest");
+            }
             Op::JogOn(_) if jog_allowed_from(self.modes.mode()) => {
                 // The bias is taken with the tool free, before the surgeon pushes; only for a
                 // jog the mode machine will start (a refused command changes nothing), and

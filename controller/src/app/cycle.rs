@@ -234,6 +234,12 @@ impl Controller {
     /// counted and (for a hazard) the trajectory clock halted, a fault's stop reason kept, the
     /// transition or refusal logged.
     pub(super) fn feed(&mut self, now_ns: u64, event: Event) -> ModeOutcome {
+        if let Event::Registration(..) = event {
+            // A hazard halts the job's clock in every mode, a pause still ramping down along
+            // the path included: the gate then holds the arm where it is instead of finishing
+            // the ramp along a path it can no longer trust.
+            self.exec.halt();
+        }
         let out = self.modes.handle(event);
         match out {
             ModeOutcome::Transition(t) => {
@@ -247,9 +253,14 @@ impl Controller {
                 }
                 if t.to == Mode::Paused {
                     self.pauses.count(PauseCause::of(&t.cause));
-                    if matches!(t.cause, Cause::Registration(..) | Cause::Loop(_)) {
+                    if matches!(t.cause, Cause::Loop(_)) {
                         self.exec.halt();
                     }
+                }
+                if t.to == Mode::Jog {
+                    // The job moves again only on `resume` (`jog` is refused while it still
+                    // ramps down; this keeps that true whatever the ramp's state).
+                    self.exec.halt();
                 }
                 if let Cause::Fault(f) = t.cause {
                     self.stop_reason.get_or_insert(StopReason::Fault(f));

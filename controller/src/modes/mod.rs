@@ -210,7 +210,10 @@ impl ModeMachine {
                 self.fault_present = false;
                 Outcome::None
             }
-            Event::JobFinished if self.mode == Mode::Executing => {
+            // A pause in the job's last moments: its ramp carries the path to the end, and the
+            // job is done (before, `Paused` swallowed the event and `resume` then held for
+            // ever in `Executing`, nothing left to finish).
+            Event::JobFinished if matches!(self.mode, Mode::Executing | Mode::Paused) => {
                 self.job_active = false;
                 self.go(Mode::Done, Cause::JobFinished)
             }
