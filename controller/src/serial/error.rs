@@ -155,6 +155,26 @@ pub enum SerialError {
         /// Joint index, 0-based.
         joint: u8,
     },
+    /// The device numbers its frames afresh: it restarted (a reboot, a brown-out), and
+    /// whatever state it was in for us is gone (a servo comes back with the drives off and
+    /// refuses hold and follow until a power-off).
+    #[error("{link}: the device restarted (its frame numbers began again)")]
+    PeerRestarted {
+        /// The link.
+        link: Link,
+    },
+    /// States arrive, but none has acknowledged a newer setpoint for the last `behind` sent:
+    /// the device does not apply what it is sent (a restarted servo refuses hold and follow until a power-off;
+    /// or nothing we send reaches it).
+    #[error(
+        "{link}: the last {behind} setpoints were not acknowledged (the device does not apply them)"
+    )]
+    NotAcknowledged {
+        /// The link.
+        link: Link,
+        /// Setpoints sent since an acknowledgement last moved.
+        behind: u16,
+    },
     /// Any other operating-system error on the port.
     #[error("{link}: I/O error (errno {errno})")]
     Io {
@@ -175,6 +195,8 @@ impl crate::hw::ErrorCode for SerialError {
             SerialError::Disconnected { .. } => "disconnected",
             SerialError::StalledWrite { .. } => "stalled_write",
             SerialError::BadSetpoint { .. } => "bad_setpoint",
+            SerialError::PeerRestarted { .. } => "peer_restarted",
+            SerialError::NotAcknowledged { .. } => "not_acknowledged",
             SerialError::Io { .. } => "io",
         }
     }
@@ -191,6 +213,8 @@ impl SerialError {
             | SerialError::Disconnected { link }
             | SerialError::StalledWrite { link, .. }
             | SerialError::BadSetpoint { link, .. }
+            | SerialError::PeerRestarted { link }
+            | SerialError::NotAcknowledged { link, .. }
             | SerialError::Io { link, .. } => link,
         }
     }

@@ -24,6 +24,13 @@ const LINK: Link = Link::Servo;
 /// state it returns is the newest even after the loop fell behind; this only bounds the work
 /// (256 × 1 KiB covers any tty buffer many times over).
 const MAX_READS: usize = 256;
+/// Setpoints sent since a state last acknowledged a newer one, beyond which the servo is not
+/// applying them (`SerialError::NotAcknowledged`): 20 ms at the loop's rate, the servo's own setpoint
+/// watchdog — or, when the host watchdog is relaxed beyond 10 ms (the simulated devices'
+/// tests on a loaded machine), as many as it lasts twice over. A servo acknowledges each
+/// setpoint in the state after it, 1–3 behind; the transmit queue replaces unsent ones only up
+/// to `stall_calls` in a row.
+pub const ACK_LAG_MAX: u16 = 20;
 
 /// Counters of the link since it opened.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -55,6 +62,8 @@ pub struct ServoStats {
     pub ack_seq: u16,
     /// Corrupted setpoints the servo reports having dropped (its wrapping counter).
     pub servo_rx_errors: u16,
+    /// Times the servo was seen numbering its states afresh (it restarted).
+    pub restarts: u64,
 }
 
 /// The joint-servo controller as the loop's [`RobotBackend`].
@@ -70,6 +79,12 @@ pub struct ServoLink {
     last_rx_ns: Option<u64>,
     bad_in_row: u16,
     stalled_calls: u16,
+    /// A restart seen and not yet reported.
+    restarted: bool,
+    /// Whether `read` checks the acknowledgements (from the end of the handshake on).
+    acks_checked: bool,
+    /// Setpoints sent since a state last acknowledged a newer one.
+    unacknowledged: u16,
     stats: ServoStats,
 }
 
@@ -111,6 +126,9 @@ impl ServoLink {
             last_rx_ns: None,
             bad_in_row: 0,
             stalled_calls: 0,
+            restarted: false,
+            acks_checked: false,
+            unacknowledged: 0,
             stats: ServoStats::default(),
         };
         let power_off = SetpointMsg {
@@ -153,6 +171,9 @@ impl ServoLink {
                     if ours && acked.is_some_and(|a| a != ack) {
                         s.last_rx_ns = None;
                         s.stalled_calls = 0;
+                        s.restarted = false;
+                        s.acks_checked = true;
+                        s.unacknowledged = 0;
                         return Ok(s);
                     }
                     if ours {
@@ -215,6 +236,7 @@ impl ServoLink {
             self.stats.superseded += 1;
         }
         self.stats.setpoints += 1;
+        self.unacknowledged = self.unacknowledged.saturating_add(1);
         if self.tx.flush(&mut self.port)? > 0 {
             self.stalled_calls = self.stalled_calls.saturating_add(1);
             if self.stalled_calls >= self.cfg.stall_calls {
@@ -241,6 +263,7 @@ impl ServoLink {
             let fault = match r {
                 Ok(Message::State(seq, msg)) => {
                     if self.rx_seq.accept(seq) {
+                        self.restarted |= self.rx_seq.take_restart();
                         // Fresh only when the servo's clock moved: a state repeated unchanged
                         // is no news, and the host watchdog must see it as such.
                         let advanced = self.stats.states == 0
@@ -248,6 +271,9 @@ impl ServoLink {
                         self.latest = msg;
                         self.bad_in_row = 0;
                         self.stats.states += 1;
+                        if msg.ack_seq != self.stats.ack_seq {
+                            self.unacknowledged = 0;
+                        }
                         self.stats.ack_seq = msg.ack_seq;
                         self.stats.servo_rx_errors = msg.rx_errors;
                         if advanced {
@@ -307,6 +333,7 @@ impl RobotBackend for ServoLink {
         }
         self.stats.lost = self.rx_seq.lost;
         self.stats.stale = self.rx_seq.stale;
+        self.stats.restarts = self.rx_seq.restarts;
         self.stats.skipped_bytes = self.decoder.skipped();
         if fresh {
             self.last_rx_ns = Some(now_ns);
@@ -320,6 +347,9 @@ impl RobotBackend for ServoLink {
                 limit_ms: self.cfg.state_timeout_ms,
             });
         }
+        if core::mem::take(&mut self.restarted) {
+            return Err(SerialError::PeerRestarted { link: LINK });
+        }
         let s = &self.latest;
         if s.has(status_bits::FAULT) || s.has(status_bits::WATCHDOG) {
             let code = match s.fault {
@@ -329,6 +359,19 @@ impl RobotBackend for ServoLink {
             return Err(SerialError::DeviceFault {
                 link: LINK,
                 fault: DeviceFault::Servo(code),
+            });
+        }
+        // A servo that refuses what it is sent (a restarted one refuses hold and follow until
+        // a power-off) still reports, powered off: without this the host would go on holding
+        // a powered-off arm it believes servoed, and learn of it from the first motion's
+        // tracking error.
+        let limit = u16::try_from(self.cfg.state_timeout_ms.saturating_mul(2))
+            .unwrap_or(u16::MAX)
+            .max(ACK_LAG_MAX);
+        if self.acks_checked && self.unacknowledged > limit {
+            return Err(SerialError::NotAcknowledged {
+                link: LINK,
+                behind: self.unacknowledged,
             });
         }
         Ok(JointFeedback {
@@ -383,6 +426,10 @@ mod tests {
     struct Echo {
         received: Arc<Mutex<Vec<(u16, SetpointMsg)>>>,
         deaf: Arc<AtomicBool>,
+        /// Set: the servo reboots (and clears it): its states number from 1 again, and, as
+        /// the specification says, its new session refuses hold and follow (not applied, not
+        /// acknowledged) until a power-off.
+        reboot: Arc<AtomicBool>,
         stop: Arc<AtomicBool>,
         thread: Option<std::thread::JoinHandle<()>>,
     }
@@ -397,38 +444,57 @@ mod tests {
     }
 
     fn echo_servo() -> (Echo, serialport::TTYPort) {
+        echo_servo_from(0)
+    }
+
+    /// The echo servo, its states numbered from `first + 1`.
+    fn echo_servo_from(first: u16) -> (Echo, serialport::TTYPort) {
         use serialport::SerialPort;
         let (mut master, slave) = serialport::TTYPort::pair().unwrap();
         master.set_timeout(Duration::from_millis(1)).unwrap();
         let received = Arc::new(Mutex::new(Vec::new()));
         let deaf = Arc::new(AtomicBool::new(false));
+        let reboot = Arc::new(AtomicBool::new(false));
         let stop = Arc::new(AtomicBool::new(false));
-        let (r, d, s) = (received.clone(), deaf.clone(), stop.clone());
+        let (r, d, b, s) = (received.clone(), deaf.clone(), reboot.clone(), stop.clone());
         let thread = std::thread::spawn(move || {
             let mut dec = Decoder::for_setpoints();
-            let mut seq = 0u16;
+            let (mut seq, mut clock) = (first, 0u32);
+            // (a session is open, the newest setpoint acknowledged)
+            let (mut session, mut acked) = (true, 0u16);
             let mut buf = [0u8; 512];
             while !s.load(Ordering::SeqCst) {
                 if d.load(Ordering::SeqCst) {
                     std::thread::sleep(Duration::from_millis(1));
                     continue;
                 }
+                if b.swap(false, Ordering::SeqCst) {
+                    (seq, session, acked) = (0, false, 0);
+                }
                 let n = master.read(&mut buf).unwrap_or(0);
                 dec.push(&buf[..n]);
                 while let Some(Ok(Message::Setpoint(sq, sp))) = dec.next_frame() {
                     r.lock().unwrap().push((sq, sp));
+                    session |= sp.drive == DriveState::PowerOff;
+                    let drive = if session {
+                        acked = sq;
+                        sp.drive
+                    } else {
+                        DriveState::PowerOff
+                    };
                     seq = seq.wrapping_add(1);
+                    clock += 1000;
                     let state = StateMsg {
-                        status: if sp.drive == DriveState::PowerOff {
+                        status: if drive == DriveState::PowerOff {
                             status_bits::BRAKES
                         } else {
                             status_bits::POWERED
                         },
-                        drive: sp.drive,
+                        drive,
                         fault: FaultCode::None,
-                        ack_seq: sq,
+                        ack_seq: acked,
                         rx_errors: 0,
-                        servo_time_us: u32::from(seq) * 1000,
+                        servo_time_us: clock,
                         q_rad: sp.q_rad,
                         qd_rad_s: sp.qd_rad_s,
                     };
@@ -441,6 +507,7 @@ mod tests {
         let echo = Echo {
             received,
             deaf,
+            reboot,
             stop,
             thread: Some(thread),
         };
@@ -578,5 +645,83 @@ mod tests {
             text.contains("/dev/pts/") && text.contains("power-off setpoints"),
             "{text}"
         );
+    }
+
+    /// Follow setpoints every millisecond and the link read after each, for `n` of them:
+    /// the reads' results.
+    fn follow_for(
+        link: &mut ServoLink,
+        now: &mut u64,
+        n: u32,
+    ) -> Vec<Result<JointFeedback, SerialError>> {
+        (0..n)
+            .map(|k| {
+                link.send(&follow(1e-3, k)).unwrap();
+                std::thread::sleep(Duration::from_millis(1));
+                *now += 1_000_000;
+                link.read(*now)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_servo_that_reboots_is_a_restart_then_unacknowledged_until_a_power_off() {
+        // Two reboots: numbering afresh from below the host's last accepted state (20 000),
+        // which the sequence rule alone would drop as stale for 32 768 states (33 s of
+        // `timeout` on a link that delivers every state), and from "ahead" of it (40 000:
+        // 0 is then 25 536 ahead), which it would accept as a gap: powered off, refusing hold
+        // and follow, and reported as healthy.
+        for first in [20_000u16, 40_000] {
+            let (echo, port) = echo_servo_from(first);
+            let mut cfg = ServoConfig::new("pty");
+            // A loaded machine's scheduling must not be what fails this test.
+            cfg.state_timeout_ms = 200;
+            let limit = u32::from(2 * 200u16);
+            let mut link = ServoLink::with_port(port, cfg).unwrap();
+            let mut now = 0;
+            assert!(
+                follow_for(&mut link, &mut now, 20)
+                    .iter()
+                    .all(Result::is_ok)
+            );
+            echo.reboot.store(true, Ordering::SeqCst);
+            let reads = follow_for(&mut link, &mut now, limit + 40);
+            let errors: Vec<_> = reads.iter().filter_map(|r| r.err()).collect();
+            let first_error = errors.first().copied();
+            if first < 0x8000 {
+                assert_eq!(
+                    first_error,
+                    Some(SerialError::PeerRestarted { link: Link::Servo }),
+                    "{first}: {errors:?}"
+                );
+                assert_eq!(link.stats().restarts, 1);
+            }
+            assert!(
+                errors
+                    .iter()
+                    .any(|e| matches!(e, SerialError::NotAcknowledged { behind, .. } if u32::from(*behind) > limit)),
+                "{first}: {errors:?}"
+            );
+            assert!(
+                !errors
+                    .iter()
+                    .any(|e| matches!(e, SerialError::Timeout { .. })),
+                "{first}: {errors:?}"
+            );
+            // A power-off opens the servo's new session: acknowledged again, powered off.
+            let off = SetpointMsg {
+                drive: DriveState::PowerOff,
+                ..follow(0.0, 0)
+            };
+            let mut last = Err(SerialError::Disconnected { link: Link::Servo });
+            for _ in 0..10 {
+                link.send(&off).unwrap();
+                std::thread::sleep(Duration::from_millis(1));
+                now += 1_000_000;
+                last = link.read(now);
+            }
+            let fb = last.unwrap();
+            assert!(!fb.status.powered && fb.status.brakes_engaged, "{first}");
+        }
     }
 }

@@ -349,41 +349,68 @@ fn decode_payload(kind: u8, seq: u16, p: &[u8]) -> Option<Message> {
     }
 }
 
-/// Tracks a peer's sequence numbers: accepts only newer frames, counts lost ones.
+/// Tracks a peer's sequence numbers: accepts only newer frames, counts lost ones, and sees a
+/// peer that numbers afresh (it restarted).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SeqTracker {
     last: Option<u16>,
+    /// The newest of the frames refused in a row, and how many of them came in order.
+    behind: Option<(u16, u16)>,
+    restarted: bool,
     /// Frames missing between accepted ones (sequence gaps).
     pub lost: u64,
     /// Frames dropped as duplicates or older than one accepted.
     pub stale: u64,
+    /// Times the peer was seen numbering afresh.
+    pub restarts: u64,
 }
 
+/// Frames refused in a row, each newer than the one before, that make a restart: a peer
+/// numbering afresh from below the last accepted number sends nothing else, while a line that
+/// re-delivers an old frame now and then (an echo, a stuck buffer) breaks the run.
+pub const RESTART_RUN: u16 = 8;
+
 impl SeqTracker {
-    /// True when `seq` is newer than the last accepted one (modulo 2¹⁶, half the range ahead).
+    /// True when `seq` is newer than the last accepted one (modulo 2¹⁶, half the range ahead),
+    /// or when it completes a run of [`RESTART_RUN`] refused frames in order: the peer
+    /// restarted its numbering, which is accepted from there ([`Self::take_restart`] says so).
     pub fn accept(&mut self, seq: u16) -> bool {
-        match self.last {
-            None => {
-                self.last = Some(seq);
-                true
-            }
-            Some(last) => {
-                let ahead = seq.wrapping_sub(last);
-                if ahead == 0 || ahead >= 0x8000 {
-                    self.stale += 1;
-                    false
-                } else {
-                    self.lost += u64::from(ahead - 1);
-                    self.last = Some(seq);
-                    true
-                }
-            }
+        let Some(last) = self.last else {
+            self.last = Some(seq);
+            return true;
+        };
+        let ahead = seq.wrapping_sub(last);
+        if ahead != 0 && ahead < 0x8000 {
+            self.lost += u64::from(ahead - 1);
+            self.last = Some(seq);
+            self.behind = None;
+            return true;
         }
+        self.stale += 1;
+        let run = match self.behind {
+            Some((prev, n)) if (1..0x8000).contains(&seq.wrapping_sub(prev)) => n + 1,
+            _ => 1,
+        };
+        if run >= RESTART_RUN {
+            self.last = Some(seq);
+            self.behind = None;
+            self.restarted = true;
+            self.restarts += 1;
+            return true;
+        }
+        self.behind = Some((seq, run));
+        false
+    }
+
+    /// Whether the peer was seen restarting its numbering since the last call.
+    pub fn take_restart(&mut self) -> bool {
+        core::mem::take(&mut self.restarted)
     }
 
     /// Forgets the peer's position (after the peer restarted).
     pub fn reset(&mut self) {
         self.last = None;
+        self.behind = None;
     }
 }
 
@@ -627,5 +654,30 @@ mod tests {
         assert!(!t.accept(2));
         assert!(!t.accept(65535));
         assert_eq!(t.stale, 2);
+        assert!(!t.take_restart());
+    }
+
+    #[test]
+    fn a_peer_numbering_afresh_from_below_is_a_restart_and_old_frames_now_and_then_are_not() {
+        let mut t = SeqTracker::default();
+        for seq in 20_000..20_100 {
+            assert!(t.accept(seq));
+        }
+        // Old frames re-delivered out of order, with new ones between: never a restart.
+        for k in 0..100u16 {
+            assert!(!t.accept(19_990 - (k % 7) * 3));
+            assert!(t.accept(20_100 + k));
+        }
+        assert!(!t.take_restart());
+        // The peer starts again at 0: refused until the run completes, then taken from there.
+        for seq in 0..RESTART_RUN - 1 {
+            assert!(!t.accept(seq), "{seq}");
+        }
+        assert!(t.accept(RESTART_RUN - 1));
+        assert!(t.take_restart());
+        assert!(!t.take_restart(), "said once");
+        assert_eq!(t.restarts, 1);
+        assert!(t.accept(RESTART_RUN));
+        assert!(!t.accept(RESTART_RUN - 2), "the new numbering is tracked");
     }
 }

@@ -354,6 +354,11 @@ impl<M: JointModel> Device<M> {
         if !self.rx_seq.accept(seq) {
             return;
         }
+        if self.rx_seq.take_restart() {
+            // A host numbering afresh within the watchdog time (`SeqTracker::accept`) is a new
+            // session too: not a continuation the old session's power would carry over to.
+            self.session_open = false;
+        }
         self.last_setpoint = Some(Instant::now());
         if !self.session_open {
             if sp.drive != DriveState::PowerOff {
