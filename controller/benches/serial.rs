@@ -54,7 +54,7 @@ fn state(seq: u16, ack: u16) -> [u8; STATE_FRAME_LEN] {
 }
 
 /// Waits until `port` has `n` bytes to read (the kernel delivers pty writes asynchronously).
-fn wait_for(port: &TTYPort, n: u32) {
+fn wait_for(port: &controller::serial::RawPort, n: u32) {
     while port.bytes_to_read().unwrap() < n {
         std::hint::spin_loop();
     }
@@ -125,7 +125,7 @@ fn servo_over_pty(c: &mut Criterion) {
             for _ in 0..iters {
                 seq = seq.wrapping_add(1);
                 device.write_all(&state(seq, seq)).unwrap();
-                wait_for(link.port().tty(), STATE_FRAME_LEN as u32);
+                wait_for(link.port(), STATE_FRAME_LEN as u32);
                 let start = Instant::now();
                 let fb = link.read(t0.elapsed().as_nanos() as u64).unwrap();
                 spent += start.elapsed();
@@ -213,7 +213,7 @@ fn ft_over_pty(c: &mut Criterion) {
             let mut spent = Duration::ZERO;
             for _ in 0..iters {
                 device.write_all(&rec).unwrap();
-                wait_for(sensor.port().tty(), ati::RECORD_LEN as u32);
+                wait_for(sensor.port(), ati::RECORD_LEN as u32);
                 let start = Instant::now();
                 let s = sensor.read(t0.elapsed().as_nanos() as u64).unwrap();
                 spent += start.elapsed();

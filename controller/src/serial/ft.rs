@@ -239,7 +239,7 @@ impl AtiSensor {
         &self.cfg
     }
 
-    /// The port (its name, and `serialport` settings through [`RawPort::tty`]).
+    /// The port (its name, and the bytes waiting in it).
     pub fn port(&self) -> &RawPort {
         &self.port
     }

@@ -155,9 +155,22 @@ impl RawPort {
         }
     }
 
-    /// The `serialport` handle, for settings outside the real-time path.
-    pub fn tty(&self) -> &TTYPort {
-        &self.tty
+    /// Bytes received and not read yet (for benchmarks and diagnostics; outside the real-time
+    /// path). The `serialport` handle itself never leaves the port: through it
+    /// (`TTYPort::try_clone_native`) anyone could write frames on the line, around the safety
+    /// gate whose `GatedCommand` is the only thing the backends send.
+    ///
+    /// ```compile_fail
+    /// fn second_writer(link: &controller::serial::ServoLink) {
+    ///     let _ = link.port().tty();
+    /// }
+    /// ```
+    pub fn bytes_to_read(&self) -> Result<u32, SerialError> {
+        use serialport::SerialPort;
+        self.tty.bytes_to_read().map_err(|_| SerialError::Io {
+            link: self.link,
+            errno: 0,
+        })
     }
 }
 
