@@ -864,3 +864,35 @@ fn a_pause_in_the_jobs_last_moments_ends_in_done() {
     assert!(paused, "never paused near the end ({end_s} s)");
     assert_eq!(mode, Mode::Done, "{modes:?}");
 }
+
+#[test]
+fn a_refused_start_leaves_the_job_startable() {
+    // `start` put the planned trajectories in use before the mode machine decided: refused in
+    // Jog (or a stop, or the cycle before Ready), it had used them up, and Ready — which needs
+    // each bone's trajectory planned for the registration in use — was never earned again.
+    let mut rig = rig_for(&["tibia.toml"]);
+    let mut clock = StepClock::new(1_000_000_000);
+    powered_and_ready(&mut rig, &mut clock);
+    assert!(rig.ctl.command(clock_now(&clock), Op::EnableHeld).taken);
+    assert!(
+        rig.ctl
+            .command(clock_now(&clock), Op::JogOn(JogMode::Free))
+            .taken
+    );
+    run_on(&mut rig, &mut clock, for_s(0.1), |_, _, _| true);
+    assert_eq!(rig.ctl.mode(), Mode::Jog);
+    let reply = rig.ctl.command(clock_now(&clock), Op::Start);
+    assert!(!reply.taken, "{reply:?}");
+    assert!(rig.ctl.command(clock_now(&clock), Op::JogOff).taken);
+    run_on(&mut rig, &mut clock, for_s(0.2), |_, _, _| true);
+    assert_eq!(rig.ctl.mode(), Mode::Ready, "Ready was not earned again");
+    let mut done = false;
+    run_on(&mut rig, &mut clock, for_s(0.01), |ctl, now, r| {
+        if r.mode == Mode::Ready && !done {
+            done = ctl.command(now, Op::Start).taken;
+        }
+        true
+    });
+    assert!(done, "start refused after the jog");
+    assert_eq!(rig.ctl.mode(), Mode::Executing);
+}

@@ -11,7 +11,7 @@ use wire::Bone;
 use super::Controller;
 use crate::modes::{
     Event, JogMode, Mode, OperatorCommand, Outcome as ModeOutcome, Refusal, ShutdownCause,
-    jog_allowed_from,
+    jog_allowed_from, start_allowed_from,
 };
 use crate::operator::{OperatorPort, Reply};
 use crate::telemetry::Note;
@@ -22,6 +22,9 @@ pub const JOG_LOADED_N: f64 = 10.0;
 
 /// Operator commands handled per cycle at most (the rest wait for the next cycle).
 const COMMANDS_PER_CYCLE: usize = 4;
+
+/// Why `start` is refused while a bone's registration or its trajectory is missing.
+const NOT_READY: &str = "not ready: a registration or its trajectory is missing";
 
 /// Why Start and jog are refused before the operator powers the drives.
 pub(super) const DRIVES_OFF: &str =
@@ -115,10 +118,19 @@ impl Controller {
             Op::Reset if self.modes.mode() == Mode::ProtectiveStop => {
                 return self.reset_stop(now_ns, cmd);
             }
-            Op::Start => {
+            // Only for a start the mode machine will take: `start_job` puts the planned
+            // trajectories in use and sets the job going. Run for a refused `start` (in Jog, a
+            // stop, the cycle before Ready), it used up the trajectories — Ready was never
+            // earned again — or, paused mid-job, turned the job into a joint move to the first
+            // bone's start.
+            Op::Start if start_allowed_from(self.modes.mode()) => {
                 if let Err(why) = self.start_precondition() {
                     return self.refuse(now_ns, cmd, why);
                 }
+            }
+            // Refused whatever the mode: say what is missing rather than the mode's name.
+            Op::Start if self.modes.awaiting_acceptance().is_none() && !self.ready() => {
+                return self.refuse(now_ns, cmd, NOT_READY);
             }
             Op::AcceptRegistration if self.modes.awaiting_acceptance().is_some() => {
                 if let Err(why) = self.accept_registrations(now_ns) {
@@ -181,7 +193,8 @@ impl Controller {
                     .resume(&self.gate, &self.active, &self.arm, &self.cfg);
             }
             // No precondition of the controller's: the mode machine decides.
-            Op::Pause
+            Op::Start
+            | Op::Pause
             | Op::Abort
             | Op::JogOff
             | Op::JogOn(_)
@@ -277,7 +290,7 @@ impl Controller {
             return Err("a new registration must be accepted first (accept)");
         }
         if !self.ready() {
-            return Err("not ready: a registration or its trajectory is missing");
+            return Err(NOT_READY);
         }
         if self.awaiting_power_on() {
             return Err(DRIVES_OFF);

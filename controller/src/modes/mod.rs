@@ -45,6 +45,13 @@ pub struct ModeMachine {
     jog_mode: JogMode,
 }
 
+/// The mode a job may start from, as the mode machine decides `start` (the controller puts the
+/// planned trajectories in use only for a start the machine will take: a refused command
+/// changes nothing).
+pub fn start_allowed_from(mode: Mode) -> bool {
+    mode == Mode::Ready
+}
+
 /// The modes a jog may start from (the controller tares the force sensor only for a jog that
 /// will start: a refused command changes nothing).
 pub fn jog_allowed_from(mode: Mode) -> bool {
@@ -229,6 +236,7 @@ impl ModeMachine {
         let cause = Cause::Operator(cmd);
         match cmd {
             OperatorCommand::Start => match (self.mode, self.awaiting_acceptance) {
+                // `start_allowed_from`'s rule.
                 (Mode::Ready, None) => {
                     self.job_active = true;
                     self.go(Mode::Executing, cause)
