@@ -259,15 +259,19 @@ impl RegistrationIntake {
             }
             let slot = &mut self.slots[i];
             if let Some(msg) = source.poll(bone) {
-                match msg.validate() {
+                // Who sent a refused result (when its header and checksum hold).
+                let refused_from = match msg.validate() {
                     Err(e) => {
                         reject(slot, &mut events, bone, RejectReason::Wire(e));
+                        msg.intact_publisher()
                     }
                     Ok(v) if v.bone != bone => {
                         reject(slot, &mut events, bone, RejectReason::WrongBone);
+                        Some(v.publisher)
                     }
                     Ok(v) if !self.models[i].contains(&v.model) => {
                         reject(slot, &mut events, bone, RejectReason::WrongModel);
+                        Some(v.publisher)
                     }
                     Ok(v) => {
                         let previous = slot.latest;
@@ -294,7 +298,20 @@ impl RegistrationIntake {
                             }
                             slot.latest = Some(v);
                         }
+                        None
                     }
+                };
+                // A refused result from another publisher than the newest registration's: the
+                // bone's service has a new publisher, and it disowns the registration we hold —
+                // whose publisher is lost, whether or not the supervisor saw the handover (a
+                // new process can take the service over between two of its checks, and its
+                // heartbeats then keep the link alive).
+                let disowned = refused_from
+                    .is_some_and(|p| slot.latest.is_some_and(|l| l.publisher.id != p.id));
+                if disowned && !slot.lost {
+                    slot.lost = true;
+                    slot.confirmed_since_loss = false;
+                    let _ = events.push(IntakeEvent::PublisherLost(bone));
                 }
             }
             let link = source.link(bone);
@@ -776,6 +793,49 @@ mod tests {
             &[IntakeEvent::PublisherBack(Bone::Tibia)]
         );
         assert!(intake.all_usable());
+    }
+
+    #[test]
+    fn a_refused_result_from_a_new_publisher_disowns_the_old_one_without_a_seen_loss() {
+        // Publisher A's registration is in use. A ends and B takes the bone's service over
+        // between two of the supervisor's checks: the link never looks dead, B's heartbeats
+        // keep it fresh. B's result is refused (marked invalid, or of another model): A's
+        // registration must stop being usable all the same — the live publisher disowns it.
+        let mut invalid = from(B, Bone::Femur, 3.0, 1);
+        invalid.flags &= !wire::FLAG_VALID;
+        invalid.checksum = invalid.compute_checksum();
+        let mut other = summary(Bone::Femur, 0.5);
+        other.model = ModelId::of_bytes(b"another patient's femur");
+        let wrong_model = RegistrationMsg::new(&other, B, 2, 1, 0);
+        // A damaged message names nobody: no loss from it.
+        let mut damaged = from(B, Bone::Femur, 3.0, 1);
+        damaged.checksum ^= 1;
+        for refused in [invalid, wrong_model] {
+            let mut src = FixedRegistrations::new();
+            let mut intake = RegistrationIntake::new(&bound(&[Bone::Femur]), 500_000_000);
+            src.publish(Bone::Femur, from(A, Bone::Femur, 0.0, 1));
+            intake.update(&mut src, 0);
+            intake.take_all_into_use();
+            src.publish(Bone::Femur, damaged);
+            intake.update(&mut src, 1);
+            assert!(intake.all_usable(), "a damaged message disowned A");
+            src.publish(Bone::Femur, refused);
+            let ev = intake.update(&mut src, 2);
+            assert!(
+                ev.contains(&IntakeEvent::PublisherLost(Bone::Femur)),
+                "{ev:?}"
+            );
+            assert!(!intake.all_usable());
+            assert!(!intake.slot(Bone::Femur).publisher_alive());
+            // Only a valid message after the loss ends it (here B's, a new registration).
+            src.publish(Bone::Femur, from(B, Bone::Femur, 3.0, 2));
+            let ev = intake.update(&mut src, 3);
+            assert!(
+                ev.contains(&IntakeEvent::PublisherBack(Bone::Femur)),
+                "{ev:?}"
+            );
+            assert!(intake.all_usable());
+        }
     }
 
     #[test]

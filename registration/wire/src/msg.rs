@@ -406,6 +406,20 @@ impl RegistrationMsg {
         id.max(1)
     }
 
+    /// The publisher of a message whose header and checksum hold (its other fields may still
+    /// be refused by [`validate`](Self::validate)), `None` for a damaged one: who sent a refused
+    /// result. Allocation-free.
+    pub fn intact_publisher(&self) -> Option<PublisherId> {
+        let intact = self.magic == MAGIC
+            && self.version == VERSION
+            && self.reserved == 0
+            && self.checksum == self.compute_checksum();
+        intact.then_some(PublisherId {
+            id: self.publisher_id,
+            pid: self.publisher_pid,
+        })
+    }
+
     /// Checks header, checksum, bone, finiteness, rigidity and the valid flag, in that order.
     /// Allocation-free; safe to call in the control loop.
     pub fn validate(&self) -> Result<ValidRegistration, WireError> {
