@@ -36,57 +36,95 @@ pub struct Reply {
 /// The loop's end of the operator interface.
 #[derive(Debug)]
 pub struct OperatorPort {
-    commands: Receiver<OperatorCommand>,
-    replies: Sender<Reply>,
+    commands: Receiver<Request>,
+    /// One reply channel per client, by its index.
+    replies: heapless::Vec<Sender<Reply>, MAX_CLIENTS>,
 }
 
-/// The other end: what stdin readers and the iceoryx2 server use.
-#[derive(Debug, Clone)]
+/// Clients one port serves at most (stdin and the iceoryx2 server, with room).
+pub const MAX_CLIENTS: usize = 4;
+
+/// A command and the client it came from (the one its answer goes back to).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Request {
+    /// The command.
+    pub command: OperatorCommand,
+    /// The client's index.
+    pub client: u8,
+}
+
+/// The other end: what a stdin reader or the iceoryx2 server uses. Each has its own reply
+/// channel (not `Clone`: two readers of one reply channel took each other's answers — an
+/// `op resume` reported "not answered" while the arm resumed).
+#[derive(Debug)]
 pub struct OperatorClient {
-    commands: Sender<OperatorCommand>,
+    commands: Sender<Request>,
     replies: Receiver<Reply>,
+    index: u8,
 }
 
-/// A connected pair.
+/// A connected pair: the port and one client.
 pub fn channel() -> (OperatorPort, OperatorClient) {
+    let (port, clients) = channels::<1>();
+    let [client] = clients;
+    (port, client)
+}
+
+/// The port and `N` clients (at most [`MAX_CLIENTS`]; more are not served: their commands
+/// are refused as a full channel), each with its own reply channel.
+pub fn channels<const N: usize>() -> (OperatorPort, [OperatorClient; N]) {
     let (ctx, crx) = bounded(CHANNEL_CAPACITY);
-    let (rtx, rrx) = bounded(CHANNEL_CAPACITY);
+    let mut replies = heapless::Vec::new();
+    let clients = core::array::from_fn(|i| {
+        let (rtx, rrx) = bounded(CHANNEL_CAPACITY);
+        let served = replies.push(rtx).is_ok();
+        OperatorClient {
+            // A client the port cannot answer gets no way to send either.
+            commands: if served { ctx.clone() } else { bounded(0).0 },
+            replies: rrx,
+            index: i as u8,
+        }
+    });
     (
         OperatorPort {
             commands: crx,
-            replies: rtx,
+            replies,
         },
-        OperatorClient {
-            commands: ctx,
-            replies: rrx,
-        },
+        clients,
     )
 }
 
 impl OperatorPort {
     /// The next pending command, without waiting.
-    pub fn try_next(&self) -> Option<OperatorCommand> {
+    pub fn try_next(&self) -> Option<Request> {
         self.commands.try_recv().ok()
     }
 
-    /// Answers a command, without waiting (a full reply channel drops the answer).
-    pub fn reply(&self, reply: Reply) {
-        let _ = self.replies.try_send(reply);
+    /// Answers a command to the client it came from, without waiting (a full reply channel
+    /// drops the answer).
+    pub fn reply(&self, to: u8, reply: Reply) {
+        if let Some(r) = self.replies.get(usize::from(to)) {
+            let _ = r.try_send(reply);
+        }
     }
 }
 
 impl OperatorClient {
     /// Sends a command to the loop; `false` when the channel is full or the loop is gone.
     pub fn send(&self, cmd: OperatorCommand) -> bool {
+        let request = Request {
+            command: cmd,
+            client: self.index,
+        };
         !matches!(
-            self.commands.try_send(cmd),
+            self.commands.try_send(request),
             Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_))
         )
     }
 
     /// Sends a command and waits up to `timeout` for the loop's answer to it.
     pub fn request(&self, cmd: OperatorCommand, timeout: std::time::Duration) -> Option<Reply> {
-        // Answers to earlier commands that nobody waited for are stale.
+        // Answers to this client's earlier commands that it gave up waiting for are stale.
         while self.replies.try_recv().is_ok() {}
         if !self.send(cmd) {
             return None;
@@ -160,12 +198,19 @@ mod tests {
         let (port, client) = channel();
         let loop_side = std::thread::spawn(move || {
             loop {
-                if let Some(cmd) = port.try_next() {
-                    port.reply(Reply {
-                        command: cmd,
-                        taken: cmd != OperatorCommand::Resume,
-                        text: "answer",
-                    });
+                if let Some(Request {
+                    command: cmd,
+                    client,
+                }) = port.try_next()
+                {
+                    port.reply(
+                        client,
+                        Reply {
+                            command: cmd,
+                            taken: cmd != OperatorCommand::Resume,
+                            text: "answer",
+                        },
+                    );
                     if cmd == OperatorCommand::Resume {
                         break;
                     }
@@ -182,5 +227,44 @@ mod tests {
             client.request(OperatorCommand::Pause, std::time::Duration::from_millis(20)),
             None
         );
+    }
+
+    #[test]
+    fn two_clients_each_get_their_own_answer() {
+        // Stdin and the iceoryx2 server ask at once; the loop answers the second first. With
+        // one shared reply channel either could take, or drain, the other's answer.
+        let (port, [a, b]) = channels::<2>();
+        let loop_side = std::thread::spawn(move || {
+            for _ in 0..20 {
+                let mut pending = Vec::new();
+                while pending.len() < 2 {
+                    if let Some(r) = port.try_next() {
+                        pending.push(r);
+                    }
+                    std::thread::yield_now();
+                }
+                for r in pending.into_iter().rev() {
+                    let reply = Reply {
+                        command: r.command,
+                        taken: true,
+                        text: if r.client == 0 { "a" } else { "b" },
+                    };
+                    port.reply(r.client, reply);
+                }
+            }
+        });
+        let t = std::time::Duration::from_secs(5);
+        let asker = std::thread::spawn(move || {
+            (0..20)
+                .map(|_| b.request(OperatorCommand::Pause, t).map(|r| r.text))
+                .collect::<Vec<_>>()
+        });
+        let mine: Vec<_> = (0..20)
+            .map(|_| a.request(OperatorCommand::Pause, t).map(|r| r.text))
+            .collect();
+        let theirs = asker.join().unwrap();
+        loop_side.join().unwrap();
+        assert!(mine.iter().all(|r| *r == Some("a")), "{mine:?}");
+        assert!(theirs.iter().all(|r| *r == Some("b")), "{theirs:?}");
     }
 }

@@ -47,12 +47,12 @@ impl Controller {
     /// The operator channel's commands of this cycle, each answered.
     pub(super) fn take_commands(&mut self, now_ns: u64) {
         for _ in 0..COMMANDS_PER_CYCLE {
-            let Some(cmd) = self.operator.as_ref().and_then(OperatorPort::try_next) else {
+            let Some(request) = self.operator.as_ref().and_then(OperatorPort::try_next) else {
                 break;
             };
-            let reply = self.handle_command(now_ns, cmd);
+            let reply = self.handle_command(now_ns, request.command);
             if let Some(op) = &self.operator {
-                op.reply(reply);
+                op.reply(request.client, reply);
             }
         }
     }

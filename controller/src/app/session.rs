@@ -312,7 +312,8 @@ where
 
     // The controller and its channels: the operator's port, the planner's ends (inbox and
     // recycling) and the logger's.
-    let (port, client) = operator::channel();
+    // Each client with its own reply channel: stdin's answers are not the server's.
+    let (port, [stdin_client, ipc_client]) = operator::channels::<2>();
     let wiring = wiring.operator(port);
     let wiring = match cfg.log {
         Some(_) => wiring,
@@ -361,15 +362,14 @@ where
     // Operator interfaces.
     let stop_flag = Arc::new(AtomicBool::new(false));
     if cfg.stdin {
-        operator::spawn_stdin_reader(client.clone())
-            .map_err(|e| AppError::Thread(e.to_string()))?;
+        operator::spawn_stdin_reader(stdin_client).map_err(|e| AppError::Thread(e.to_string()))?;
     }
     let op_server = match &cfg.operator_service {
         Some(name) => Some(
             operator::spawn_ipc_server(
                 ipc_config.clone(),
                 name.clone(),
-                client.clone(),
+                ipc_client,
                 stop_flag.clone(),
             )
             .map_err(|e| AppError::Thread(e.to_string()))?,
