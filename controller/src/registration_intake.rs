@@ -168,7 +168,7 @@ pub struct BoneSlot {
     pub last_rejection: Option<RejectReason>,
     /// Whether the publisher was alive at the last update.
     pub alive: bool,
-    /// Heartbeat age at the last update, ns.
+    /// Heartbeat age at the last update (its age in the verdict plus the verdict's), ns.
     pub heartbeat_age_ns: u64,
     /// The loss of the publisher was reported and it has not come back since. It comes back
     /// with a valid message taken after the loss, from a live link: the link alone is the
@@ -320,9 +320,13 @@ impl RegistrationIntake {
                 let _ = events.push(IntakeEvent::SupervisorStale(bone));
             }
             slot.supervisor_stale = !verdict_fresh;
+            // The heartbeat's age now: its age when the verdict was written, plus the
+            // verdict's own (up to 250 ms: without it a heartbeat 0.99 s old when written
+            // passed for fresh until 1.24 s).
+            let heartbeat_age_ns = link.heartbeat_age_ns.saturating_add(link.verdict_age_ns);
             let alive =
-                verdict_fresh && link.alive && link.heartbeat_age_ns <= self.heartbeat_timeout_ns;
-            slot.heartbeat_age_ns = link.heartbeat_age_ns;
+                verdict_fresh && link.alive && heartbeat_age_ns <= self.heartbeat_timeout_ns;
+            slot.heartbeat_age_ns = heartbeat_age_ns;
             slot.ever_alive |= alive;
             if !slot.lost && !alive && slot.ever_alive && slot.latest.is_some() {
                 slot.lost = true;
@@ -793,6 +797,31 @@ mod tests {
             &[IntakeEvent::PublisherBack(Bone::Tibia)]
         );
         assert!(intake.all_usable());
+    }
+
+    #[test]
+    fn a_heartbeat_ages_with_the_verdict_that_reports_it() {
+        // The supervisor wrote "heartbeat 0.9 s old" 0.2 s ago: it is 1.1 s old now, past the
+        // 1 s timeout, though each age alone is within its own limit.
+        let mut src = FixedRegistrations::new();
+        let mut intake = RegistrationIntake::new(&bound(&[Bone::Femur]), 1_000_000_000);
+        src.publish(Bone::Femur, msg(Bone::Femur, 1));
+        intake.update(&mut src, 0);
+        assert!(intake.all_usable());
+        let at = |verdict_age_ns| LinkStatus {
+            alive: true,
+            heartbeat_age_ns: 900_000_000,
+            verdict_age_ns,
+        };
+        src.set_link(Bone::Femur, at(50_000_000));
+        assert!(intake.update(&mut src, 1).is_empty());
+        assert!(intake.all_usable());
+        src.set_link(Bone::Femur, at(200_000_000));
+        assert_eq!(
+            intake.update(&mut src, 2).as_slice(),
+            &[IntakeEvent::PublisherLost(Bone::Femur)]
+        );
+        assert_eq!(intake.slot(Bone::Femur).heartbeat_age_ns, 1_100_000_000);
     }
 
     #[test]
