@@ -22,6 +22,12 @@ use crate::modes::OperatorCommand;
 /// Capacity of the operator → loop channel.
 pub const CHANNEL_CAPACITY: usize = 64;
 
+/// How long a client waits for the loop's answer (stdin, the iceoryx2 server), and the age
+/// beyond which the loop no longer carries out a command that could start motion: its sender
+/// has stopped waiting and reported it "not answered" (commands queued while the loop was
+/// still starting up, or stalled, ran later, when nobody expected them).
+pub const ANSWER_TIMEOUT: std::time::Duration = std::time::Duration::from_millis(500);
+
 /// What the loop did with a command; sent back on the reply channel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Reply {
@@ -51,6 +57,15 @@ pub struct Request {
     pub command: OperatorCommand,
     /// The client's index.
     pub client: u8,
+    /// When the client sent it.
+    pub sent: std::time::Instant,
+}
+
+impl Request {
+    /// Whether its sender has given up waiting for the answer ([`ANSWER_TIMEOUT`]).
+    pub fn abandoned(&self) -> bool {
+        self.sent.elapsed() > ANSWER_TIMEOUT
+    }
 }
 
 /// The other end: what a stdin reader or the iceoryx2 server uses. Each has its own reply
@@ -115,11 +130,29 @@ impl OperatorClient {
         let request = Request {
             command: cmd,
             client: self.index,
+            sent: std::time::Instant::now(),
         };
         !matches!(
             self.commands.try_send(request),
             Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_))
         )
+    }
+
+    /// [`send`](Self::send), stamped as sent at `sent` (tests: a command that waited).
+    #[cfg(test)]
+    pub(crate) fn send_at(&self, cmd: OperatorCommand, sent: std::time::Instant) -> bool {
+        let request = Request {
+            command: cmd,
+            client: self.index,
+            sent,
+        };
+        self.commands.try_send(request).is_ok()
+    }
+
+    /// The next answer, without waiting (tests).
+    #[cfg(test)]
+    pub(crate) fn try_reply(&self) -> Option<Reply> {
+        self.replies.try_recv().ok()
     }
 
     /// Sends a command and waits up to `timeout` for the loop's answer to it.
@@ -158,7 +191,7 @@ pub fn spawn_stdin_reader(client: OperatorClient) -> std::io::Result<std::thread
                     continue;
                 }
                 match parse_command(&line) {
-                    Ok(cmd) => match client.request(cmd, std::time::Duration::from_millis(500)) {
+                    Ok(cmd) => match client.request(cmd, ANSWER_TIMEOUT) {
                         Some(r) if r.taken => eprintln!("operator: {} → {}", line.trim(), r.text),
                         Some(r) => eprintln!("operator: {} refused: {}", line.trim(), r.text),
                         None => {
@@ -182,7 +215,7 @@ pub fn spawn_ipc_server(
     client: OperatorClient,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
 ) -> std::io::Result<std::thread::JoinHandle<Result<(), String>>> {
-    let answer = move |cmd| match client.request(cmd, std::time::Duration::from_millis(500)) {
+    let answer = move |cmd| match client.request(cmd, ANSWER_TIMEOUT) {
         Some(r) => OperatorResponse::new(u8::from(r.taken), r.text),
         None => OperatorResponse::new(3, "the loop did not answer"),
     };
@@ -201,6 +234,7 @@ mod tests {
                 if let Some(Request {
                     command: cmd,
                     client,
+                    ..
                 }) = port.try_next()
                 {
                     port.reply(

@@ -23,6 +23,9 @@ pub const JOG_LOADED_N: f64 = 10.0;
 /// Operator commands handled per cycle at most (the rest wait for the next cycle).
 const COMMANDS_PER_CYCLE: usize = 4;
 
+/// Why a command that could start motion is not carried out once its sender stopped waiting.
+const ABANDONED: &str = "not carried out: its sender stopped waiting for the answer";
+
 /// Why `start` is refused while a bone's registration or its trajectory is missing.
 const NOT_READY: &str = "not ready: a registration or its trajectory is missing";
 
@@ -50,7 +53,11 @@ impl Controller {
             let Some(request) = self.operator.as_ref().and_then(OperatorPort::try_next) else {
                 break;
             };
-            let reply = self.handle_command(now_ns, request.command);
+            let reply = if request.abandoned() && !request.command.only_stops() {
+                self.refuse(now_ns, request.command, ABANDONED)
+            } else {
+                self.handle_command(now_ns, request.command)
+            };
             if let Some(op) = &self.operator {
                 op.reply(request.client, reply);
             }
@@ -390,6 +397,48 @@ mod tests {
             .build()
             .unwrap()
             .ctl
+    }
+
+    #[test]
+    fn a_command_its_sender_gave_up_on_is_not_carried_out_unless_it_only_stops() {
+        // Commands queued while the loop was starting up or stalled ran later, when their
+        // sender had reported them "not answered": a late `start` or `resume` moves the arm
+        // when nobody expects it. A late e-stop or pause is still carried out.
+        let (port, client) = crate::operator::channel();
+        let tool = Tool {
+            kind: ToolKind::BallBurr,
+            radius_m: 0.003,
+            length_m: 0.006,
+            flange_from_tool: nalgebra::Isometry3::translation(0.0, 0.0, 0.15),
+        };
+        let arm = Puma560::corke().with_tool(tool.flange_from_tool);
+        let config = ControllerConfig::new(&arm, &tool, 1000.0).unwrap();
+        let order = vec![BoneBinding::new(Bone::Tibia, ModelId::of_bytes(b"tibia"))];
+        let mut c = Wiring::new(config, arm, order)
+            .inbox_capacity(1)
+            .recycle_capacity(1)
+            .discard_telemetry()
+            .operator(port)
+            .build()
+            .unwrap()
+            .ctl;
+        let long_ago = std::time::Instant::now()
+            .checked_sub(crate::operator::ANSWER_TIMEOUT * 2)
+            .expect("the machine has been up a second");
+        for (cmd, sent) in [
+            (OperatorCommand::PowerOn, long_ago),
+            (OperatorCommand::PowerOn, std::time::Instant::now()),
+            (OperatorCommand::EStop, long_ago),
+        ] {
+            assert!(client.send_at(cmd, sent));
+        }
+        c.take_commands(0);
+        let replies: Vec<_> = std::iter::from_fn(|| client.try_reply()).collect();
+        assert_eq!(replies.len(), 3, "{replies:?}");
+        assert_eq!(refused(replies[0]), ABANDONED);
+        assert_eq!(refused(replies[1]), "the start-up checks are not done");
+        assert!(replies[2].taken, "{:?}", replies[2]);
+        assert_ne!(replies[2].text, ABANDONED);
     }
 
     fn refused(r: Reply) -> &'static str {

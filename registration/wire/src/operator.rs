@@ -72,6 +72,28 @@ pub enum OperatorCommand {
 }
 
 impl OperatorCommand {
+    /// Whether the command only ever stops or holds motion (an e-stop, a pause, leaving jog,
+    /// releasing the enabling device, ending the job or the run): one carried out late is
+    /// still safe, where a late `start` or `resume` would move the arm when nobody expects it.
+    pub fn only_stops(self) -> bool {
+        match self {
+            OperatorCommand::Pause
+            | OperatorCommand::Abort
+            | OperatorCommand::JogOff
+            | OperatorCommand::EnableReleased
+            | OperatorCommand::EStop
+            | OperatorCommand::Quit => true,
+            OperatorCommand::Start
+            | OperatorCommand::Resume
+            | OperatorCommand::JogOn(_)
+            | OperatorCommand::EnableHeld
+            | OperatorCommand::Reset
+            | OperatorCommand::PowerOn
+            | OperatorCommand::EStopReleased
+            | OperatorCommand::AcceptRegistration => false,
+        }
+    }
+
     /// Stable snake-case name for logs (`power_on`, `start`, `enable_on`, …).
     pub fn name(self) -> &'static str {
         match self {
