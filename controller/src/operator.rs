@@ -209,17 +209,29 @@ pub fn spawn_stdin_reader(client: OperatorClient) -> std::io::Result<std::thread
 
 /// Serves the iceoryx2 operator service on `service` until `stop` is set, forwarding each
 /// request to the loop and answering with the loop's reply ([`wire::operator::spawn_server`]).
+///
+/// If the service cannot be set up or fails, the remote operator — with the emulated or
+/// simulated backends, whose e-stop is software, the remote e-stop — is gone: the failure is
+/// said on stderr at once and the job is paused (`pause`, which only stops). Before, the
+/// thread ended with its error unread and the run went on without anyone able to stop it
+/// remotely.
 pub fn spawn_ipc_server(
     config: iceoryx2::config::Config,
     service: String,
     client: OperatorClient,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
 ) -> std::io::Result<std::thread::JoinHandle<Result<(), String>>> {
-    let answer = move |cmd| match client.request(cmd, ANSWER_TIMEOUT) {
+    let client = std::sync::Arc::new(client);
+    let asking = client.clone();
+    let answer = move |cmd| match asking.request(cmd, ANSWER_TIMEOUT) {
         Some(r) => OperatorResponse::new(u8::from(r.taken), r.text),
         None => OperatorResponse::new(3, "the loop did not answer"),
     };
-    wire::operator::spawn_server(config, service, answer, stop)
+    let failed = move |why: &str| {
+        eprintln!("operator: the iceoryx2 operator service failed ({why}): pausing the job");
+        client.send(OperatorCommand::Pause);
+    };
+    wire::operator::spawn_server(config, service, answer, stop, failed)
 }
 
 #[cfg(test)]
@@ -300,5 +312,20 @@ mod tests {
         loop_side.join().unwrap();
         assert!(mine.iter().all(|r| *r == Some("a")), "{mine:?}");
         assert!(theirs.iter().all(|r| *r == Some("b")), "{theirs:?}");
+    }
+
+    #[test]
+    fn an_operator_service_that_cannot_run_pauses_the_job() {
+        let (port, client) = channel();
+        let iso = wire::ipc::Isolation::unique("op-fail");
+        let config = wire::ipc::config(Some(&iso)).unwrap();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        // Not a service name iceoryx2 takes.
+        let server = spawn_ipc_server(config, String::new(), client, stop).unwrap();
+        let ended = server.join().unwrap();
+        iso.cleanup();
+        assert!(ended.is_err(), "{ended:?}");
+        let asked = port.try_next().map(|r| r.command);
+        assert_eq!(asked, Some(OperatorCommand::Pause));
     }
 }

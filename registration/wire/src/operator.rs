@@ -240,53 +240,72 @@ impl OperatorResponse {
 
 /// Serves the iceoryx2 operator service on `service` until `stop` is set, answering each
 /// request with `answer(command)` (the controller forwards it to its loop). Creates its node in its own thread
-/// (iceoryx2 ports are not `Send`).
-pub fn spawn_server<F>(
+/// (iceoryx2 ports are not `Send`). If the service cannot be set up or fails later, the
+/// thread calls `failed` with why before it ends with that error: the remote operator is gone,
+/// and the caller must not learn of it only when the thread is joined.
+pub fn spawn_server<F, G>(
     config: iceoryx2::config::Config,
     service: String,
-    mut answer: F,
+    answer: F,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    failed: G,
 ) -> std::io::Result<std::thread::JoinHandle<Result<(), String>>>
 where
     F: FnMut(OperatorCommand) -> OperatorResponse + Send + 'static,
+    G: FnOnce(&str) + Send + 'static,
 {
     std::thread::Builder::new()
         .name("tka-operator-ipc".into())
         .spawn(move || {
-            // The session handles SIGINT/SIGTERM itself (a controlled stop): iceoryx2 must not.
-            let node = NodeBuilder::new()
-                .config(&config)
-                .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<ipc::Service>()
-                .map_err(|e| format!("operator service node: {e:?}"))?;
-            let name: ServiceName = service
-                .as_str()
-                .try_into()
-                .map_err(|e| format!("operator service name {service:?}: {e:?}"))?;
-            let svc = node
-                .service_builder(&name)
-                .request_response::<OperatorRequest, OperatorResponse>()
-                .open_or_create()
-                .map_err(|e| format!("operator service {service:?}: {e:?}"))?;
-            let server = svc
-                .server_builder()
-                .create()
-                .map_err(|e| format!("operator server: {e:?}"))?;
-            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-                match server.receive() {
-                    Ok(Some(active)) => {
-                        let resp = match command_from_code(active.code) {
-                            None => OperatorResponse::new(2, "unknown command code"),
-                            Some(cmd) => answer(cmd),
-                        };
-                        let _ = active.send_copy(resp);
-                    }
-                    Ok(None) => std::thread::sleep(std::time::Duration::from_millis(5)),
-                    Err(e) => return Err(format!("operator service receive: {e:?}")),
-                }
+            let served = serve(&config, &service, answer, &stop);
+            if let Err(why) = &served {
+                failed(why);
             }
-            Ok(())
+            served
         })
+}
+
+fn serve<F>(
+    config: &iceoryx2::config::Config,
+    service: &str,
+    mut answer: F,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<(), String>
+where
+    F: FnMut(OperatorCommand) -> OperatorResponse,
+{
+    // The session handles SIGINT/SIGTERM itself (a controlled stop): iceoryx2 must not.
+    let node = NodeBuilder::new()
+        .config(config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| format!("operator service node: {e:?}"))?;
+    let name: ServiceName = service
+        .try_into()
+        .map_err(|e| format!("operator service name {service:?}: {e:?}"))?;
+    let svc = node
+        .service_builder(&name)
+        .request_response::<OperatorRequest, OperatorResponse>()
+        .open_or_create()
+        .map_err(|e| format!("operator service {service:?}: {e:?}"))?;
+    let server = svc
+        .server_builder()
+        .create()
+        .map_err(|e| format!("operator server: {e:?}"))?;
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        match server.receive() {
+            Ok(Some(active)) => {
+                let resp = match command_from_code(active.code) {
+                    None => OperatorResponse::new(2, "unknown command code"),
+                    Some(cmd) => answer(cmd),
+                };
+                let _ = active.send_copy(resp);
+            }
+            Ok(None) => std::thread::sleep(std::time::Duration::from_millis(5)),
+            Err(e) => return Err(format!("operator service receive: {e:?}")),
+        }
+    }
+    Ok(())
 }
 
 /// Sends one command to a running controller over iceoryx2 and waits for its answer.
