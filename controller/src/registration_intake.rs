@@ -753,13 +753,19 @@ mod tests {
         );
     }
 
-    #[test]
-    fn an_old_supervisor_verdict_is_a_lost_publisher() {
+    /// A source and an intake for `bone` alone, a first registration taken (usable).
+    fn usable(bone: Bone, heartbeat_timeout_ns: u64) -> (FixedRegistrations, RegistrationIntake) {
         let mut src = FixedRegistrations::new();
-        let mut intake = RegistrationIntake::new(&bound(&[Bone::Tibia]), 500_000_000);
-        src.publish(Bone::Tibia, msg(Bone::Tibia, 1));
+        let mut intake = RegistrationIntake::new(&bound(&[bone]), heartbeat_timeout_ns);
+        src.publish(bone, msg(bone, 1));
         intake.update(&mut src, 0);
         assert!(intake.all_usable());
+        (src, intake)
+    }
+
+    #[test]
+    fn an_old_supervisor_verdict_is_a_lost_publisher() {
+        let (mut src, mut intake) = usable(Bone::Tibia, 500_000_000);
         // The verdict says "alive, heartbeat fresh" but nobody has written it for too long.
         src.set_link(
             Bone::Tibia,
@@ -803,11 +809,7 @@ mod tests {
     fn a_heartbeat_ages_with_the_verdict_that_reports_it() {
         // The supervisor wrote "heartbeat 0.9 s old" 0.2 s ago: it is 1.1 s old now, past the
         // 1 s timeout, though each age alone is within its own limit.
-        let mut src = FixedRegistrations::new();
-        let mut intake = RegistrationIntake::new(&bound(&[Bone::Femur]), 1_000_000_000);
-        src.publish(Bone::Femur, msg(Bone::Femur, 1));
-        intake.update(&mut src, 0);
-        assert!(intake.all_usable());
+        let (mut src, mut intake) = usable(Bone::Femur, 1_000_000_000);
         let at = |verdict_age_ns| LinkStatus {
             alive: true,
             heartbeat_age_ns: 900_000_000,
@@ -824,18 +826,24 @@ mod tests {
         assert_eq!(intake.slot(Bone::Femur).heartbeat_age_ns, 1_100_000_000);
     }
 
+    /// What publisher B sends on the femur's service that the intake refuses: a result marked
+    /// invalid, and one of a model the plan does not name.
+    fn refused_by_b() -> [RegistrationMsg; 2] {
+        let mut invalid = from(B, Bone::Femur, 3.0, 1);
+        invalid.flags &= !wire::FLAG_VALID;
+        invalid.checksum = invalid.compute_checksum();
+        let mut other = summary(Bone::Femur, 0.5);
+        other.model = ModelId::of_bytes(b"another patient's femur");
+        [invalid, RegistrationMsg::new(&other, B, 2, 1, 0)]
+    }
+
     #[test]
     fn a_refused_result_from_a_new_publisher_disowns_the_old_one_without_a_seen_loss() {
         // Publisher A's registration is in use. A ends and B takes the bone's service over
         // between two of the supervisor's checks: the link never looks dead, B's heartbeats
         // keep it fresh. B's result is refused (marked invalid, or of another model): A's
         // registration must stop being usable all the same — the live publisher disowns it.
-        let mut invalid = from(B, Bone::Femur, 3.0, 1);
-        invalid.flags &= !wire::FLAG_VALID;
-        invalid.checksum = invalid.compute_checksum();
-        let mut other = summary(Bone::Femur, 0.5);
-        other.model = ModelId::of_bytes(b"another patient's femur");
-        let wrong_model = RegistrationMsg::new(&other, B, 2, 1, 0);
+        let [invalid, wrong_model] = refused_by_b();
         // A damaged message names nobody: no loss from it.
         let mut damaged = from(B, Bone::Femur, 3.0, 1);
         damaged.checksum ^= 1;
@@ -892,12 +900,7 @@ mod tests {
             &[IntakeEvent::PublisherLost(Bone::Femur)]
         );
         src.set_link(Bone::Femur, LinkStatus::FRESH);
-        let mut invalid = from(B, Bone::Femur, 3.0, 1);
-        invalid.flags &= !wire::FLAG_VALID;
-        invalid.checksum = invalid.compute_checksum();
-        let mut other = summary(Bone::Femur, 0.5);
-        other.model = ModelId::of_bytes(b"another patient's femur");
-        let wrong_model = RegistrationMsg::new(&other, B, 2, 1, 0);
+        let [invalid, wrong_model] = refused_by_b();
         for (t, refused) in [(2, invalid), (3, wrong_model), (4, invalid)] {
             src.publish(Bone::Femur, refused);
             let ev = intake.update(&mut src, t);

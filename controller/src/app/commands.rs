@@ -379,8 +379,9 @@ mod tests {
     use crate::registration_intake::BoneBinding;
     use wire::ModelId;
 
-    /// A controller in Boot with no hardware behind it: only its command path is exercised.
-    fn controller() -> Controller {
+    /// The wiring of a controller with no hardware behind it: only its command path is
+    /// exercised.
+    fn wiring() -> Wiring {
         let tool = Tool {
             kind: ToolKind::BallBurr,
             radius_m: 0.003,
@@ -394,9 +395,11 @@ mod tests {
             .inbox_capacity(1)
             .recycle_capacity(1)
             .discard_telemetry()
-            .build()
-            .unwrap()
-            .ctl
+    }
+
+    /// A controller in Boot with no hardware behind it.
+    fn controller() -> Controller {
+        wiring().build().unwrap().ctl
     }
 
     #[test]
@@ -405,23 +408,7 @@ mod tests {
         // sender had reported them "not answered": a late `start` or `resume` moves the arm
         // when nobody expects it. A late e-stop or pause is still carried out.
         let (port, client) = crate::operator::channel();
-        let tool = Tool {
-            kind: ToolKind::BallBurr,
-            radius_m: 0.003,
-            length_m: 0.006,
-            flange_from_tool: nalgebra::Isometry3::translation(0.0, 0.0, 0.15),
-        };
-        let arm = Puma560::corke().with_tool(tool.flange_from_tool);
-        let config = ControllerConfig::new(&arm, &tool, 1000.0).unwrap();
-        let order = vec![BoneBinding::new(Bone::Tibia, ModelId::of_bytes(b"tibia"))];
-        let mut c = Wiring::new(config, arm, order)
-            .inbox_capacity(1)
-            .recycle_capacity(1)
-            .discard_telemetry()
-            .operator(port)
-            .build()
-            .unwrap()
-            .ctl;
+        let mut c = wiring().operator(port).build().unwrap().ctl;
         let long_ago = std::time::Instant::now()
             .checked_sub(crate::operator::ANSWER_TIMEOUT * 2)
             .expect("the machine has been up a second");
