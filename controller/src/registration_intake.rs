@@ -753,12 +753,14 @@ mod tests {
         );
     }
 
-    /// A source and an intake for `bone` alone, a first registration taken (usable).
+    /// A source and an intake for `bone` alone, publisher A's first registration taken and in
+    /// use (usable).
     fn usable(bone: Bone, heartbeat_timeout_ns: u64) -> (FixedRegistrations, RegistrationIntake) {
         let mut src = FixedRegistrations::new();
         let mut intake = RegistrationIntake::new(&bound(&[bone]), heartbeat_timeout_ns);
         src.publish(bone, msg(bone, 1));
         intake.update(&mut src, 0);
+        intake.take_all_into_use();
         assert!(intake.all_usable());
         (src, intake)
     }
@@ -848,11 +850,7 @@ mod tests {
         let mut damaged = from(B, Bone::Femur, 3.0, 1);
         damaged.checksum ^= 1;
         for refused in [invalid, wrong_model] {
-            let mut src = FixedRegistrations::new();
-            let mut intake = RegistrationIntake::new(&bound(&[Bone::Femur]), 500_000_000);
-            src.publish(Bone::Femur, from(A, Bone::Femur, 0.0, 1));
-            intake.update(&mut src, 0);
-            intake.take_all_into_use();
+            let (mut src, mut intake) = usable(Bone::Femur, 500_000_000);
             src.publish(Bone::Femur, damaged);
             intake.update(&mut src, 1);
             assert!(intake.all_usable(), "a damaged message disowned A");

@@ -145,12 +145,7 @@ fn quit_mid_cut_is_a_controlled_stop_then_the_drives_off_then_the_end() {
         true
     });
     assert_eq!(report.final_mode, Mode::Executing);
-    let v0 = rig
-        .ctl
-        .gate()
-        .released_qd()
-        .iter()
-        .fold(0.0_f64, |a, v| a.max(v.abs()));
+    let v0 = joint_speed(&rig.ctl);
     assert!(v0 > 1e-3, "moving when the operator quits: {v0} rad/s");
     let max_stop_s = rig.ctl.gate().config().stop.max_controlled_stop_s;
 
@@ -519,14 +514,8 @@ fn a_fault_reset_while_the_arm_brakes_and_resumed_at_rest_finishes_the_job() {
         start_when_ready(ctl, now, r);
         true
     });
-    let speed = |ctl: &Controller| {
-        ctl.gate()
-            .released_qd()
-            .iter()
-            .fold(0.0_f64, |a, v| a.max(v.abs()))
-    };
     assert_eq!(rig.ctl.mode(), Mode::Executing);
-    assert!(speed(&rig.ctl) > 1e-3, "moving when the link fails");
+    assert!(joint_speed(&rig.ctl) > 1e-3, "moving when the link fails");
 
     rig.ft.set_link_down(true);
     run_on(&mut rig, &mut clock, for_s(0.005), |_, _, _| true);

@@ -92,10 +92,11 @@ pub struct Hint {
     near: Option<NearVertices>,
 }
 
-/// The [`NEAR_VERTICES`] vertices nearest a past query `at`, and `bound`, the distance from
-/// `at` of the farthest of them: every other vertex is at least `bound` from `at`, so at least
-/// `bound − |q − at|` from a query `q`. While the nearest of the kept ones is nearer than that,
-/// it is the nearest vertex of all.
+/// Up to [`NEAR_VERTICES`] vertices near a past query `at`, and `bound`: every other vertex is
+/// farther than `bound` from `at`, so farther than `bound − |q − at|` from a query `q`. While
+/// the nearest of the kept ones is nearer than that, it is the nearest vertex of all. A
+/// `bound` of 0 certifies nothing: only where the point was is kept (to tell how far it
+/// moved by the next query).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct NearVertices {
     at: Point3<f64>,
@@ -425,12 +426,11 @@ impl Surface {
             .within::<SquaredEuclidean<f64>>(reach * reach)
             .unsorted()
             .visit(|r| {
-                if n < NEAR_VERTICES {
-                    ids[n] = r.item;
-                }
                 if n == 0 {
-                    // The unused places repeat a vertex kept (the nearest is within reach).
+                    // The places left unused repeat a vertex kept.
                     ids = [r.item; NEAR_VERTICES];
+                } else if n < NEAR_VERTICES {
+                    ids[n] = r.item;
                 }
                 n += 1;
             });

@@ -160,8 +160,7 @@ impl Controller {
             // itself from wherever the jog had left the arm.
             Op::JogOn(_)
                 if jog_allowed_from(self.modes.mode())
-                    && (self.exec.moving(self.modes.mode())
-                        || self.gate.released_qd().iter().any(|v| *v != 0.0)) =>
+                    && (self.exec.moving(self.modes.mode()) || !self.arm_at_rest()) =>
             {
                 return self.refuse(now_ns, cmd, "the arm is still coming to rest");
             }
@@ -189,7 +188,7 @@ impl Controller {
                     return self.refuse(now_ns, cmd, safety_error_text(e));
                 }
             }
-            Op::Resume if self.gate.released_qd().iter().any(|v| *v != 0.0) => {
+            Op::Resume if !self.arm_at_rest() => {
                 return self.refuse(now_ns, cmd, "the arm is still coming to rest");
             }
             Op::Resume
@@ -219,6 +218,12 @@ impl Controller {
                 self.reply_mode(cmd)
             }
         }
+    }
+
+    /// The gate released no joint speed: the arm is at rest (what `resume` and `jog` start
+    /// from).
+    fn arm_at_rest(&self) -> bool {
+        self.gate.released_qd().iter().all(|v| *v == 0.0)
     }
 
     /// Refuses `cmd` for `why`, in the log as the mode machine's refusals are.
