@@ -223,19 +223,22 @@ impl Bvh {
         // The arrays as slices once: a prepared model's are views into its file, and each
         // access through a view checks its bounds and alignment again.
         let (nodes, order): (&[Node], &[u32]) = (&self.nodes, &self.order);
-        let mut stack = [0u32; STACK];
+        // Each node waits with its box's squared distance, computed once when its parent was
+        // opened; a child already beyond the bound is not pushed at all.
+        let mut stack = [(0u32, 0.0f64); STACK];
         let mut top = 0usize;
-        if nodes.is_empty() {
+        let Some(root) = nodes.first() else {
             return;
-        }
-        stack[top] = 0;
+        };
+        stack[top] = (0, d2(root));
         top += 1;
         while top > 0 {
             top -= 1;
-            let n = &nodes[stack[top] as usize];
-            if d2(n) >= bound(state) {
+            let (i, d) = stack[top];
+            if d >= bound(state) {
                 continue;
             }
+            let n = &nodes[i as usize];
             if n.count > 0 {
                 let s = n.start as usize;
                 for &t in &order[s..s + n.count as usize] {
@@ -246,11 +249,19 @@ impl Bvh {
             let (l, r) = (n.start, n.start + 1);
             let (dl, dr) = (d2(&nodes[l as usize]), d2(&nodes[r as usize]));
             // Nearer child on top of the stack, visited first.
-            let (near, far) = if dl <= dr { (l, r) } else { (r, l) };
-            if top + 2 <= STACK {
+            let (near, far) = if dl <= dr {
+                ((l, dl), (r, dr))
+            } else {
+                ((r, dr), (l, dl))
+            };
+            let b = bound(state);
+            if far.1 < b && top < STACK {
                 stack[top] = far;
-                stack[top + 1] = near;
-                top += 2;
+                top += 1;
+            }
+            if near.1 < b && top < STACK {
+                stack[top] = near;
+                top += 1;
             }
         }
     }

@@ -77,19 +77,34 @@ pub struct Closest {
 }
 
 /// What an exact triangle query leaves for the next query of the same data point (ICP's next
-/// iteration, a few micrometres away): its closest triangle, and a distance below which no other
-/// triangle comes. From there [`Surface::closest_hinted`] answers exactly without searching the
-/// hierarchy while the point has moved less than the margin: the closest point on a triangle
-/// moves by at most as much as the query, so the triangle that was nearest by a margin stays
-/// nearest.
+/// iteration, a few micrometres away): the triangles nearest to it ([`NearTriangles`]), from
+/// which [`Surface::closest_hinted`] answers exactly without searching the hierarchy while the
+/// point stays near.
 ///
 /// It also keeps the point's nearest vertices ([`NearVertices`]), which answer its next
 /// nearest-vertex query without the kd-tree while it stays near.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Hint {
-    /// (the query, its closest triangle, the lower bound on every other triangle's distance).
-    last: Option<(Point3<f64>, u32, f64)>,
+    last: Option<NearTriangles>,
     near: Option<NearVertices>,
+}
+
+/// The triangles within [`HINT_REACH`] beyond a past query's closest point, up to
+/// [`NEAR_TRIANGLES`] of them, and `bound`: every other triangle is at least `bound` from that
+/// query `at`, so at least `bound − |q − at|` from a query `q` (the closest point on a triangle
+/// moves by at most as much as the query). While the nearest of the kept ones (or the nearest
+/// vertex, which is on the mesh too) is nearer than that, it is the answer of the whole mesh.
+///
+/// A set rather than the closest triangle alone: a point's closest triangle is rarely nearest
+/// by much — its neighbour across the nearest edge is typically a tenth of a millimetre
+/// farther, and a point above an edge or a vertex is as near to two or six — so a certificate
+/// of the closest triangle alone held over moves of a few hundredths of a millimetre.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct NearTriangles {
+    at: Point3<f64>,
+    ids: [u32; NEAR_TRIANGLES],
+    len: u8,
+    bound: f64,
 }
 
 /// Up to [`NEAR_VERTICES`] vertices near a past query `at`, and `bound`: every other vertex is
@@ -114,9 +129,13 @@ const NEAR_REACH: f64 = 5e-4;
 /// run is still taking large steps, and neighbours found now would not certify the next one.
 const NEAR_RENEW_MOVE: f64 = 5e-4;
 
-/// How far beyond the closest triangle a hinted search looks for the next one (metres): a wider
-/// margin lets a hint stand over a larger move and costs more boxes.
+/// How far beyond the closest point a hinted search keeps triangles (metres): a wider reach
+/// lets a hint stand over a larger move and costs more boxes.
 const HINT_REACH: f64 = 2e-4;
+
+/// Triangles a [`Hint`] keeps for the triangle certificate (a vertex of the bundled meshes is
+/// on six).
+const NEAR_TRIANGLES: usize = 8;
 
 /// Rounding allowance of a hint's certificate (metres): a margin this thin is no margin.
 const HINT_SLACK: f64 = 1e-12;
@@ -561,24 +580,40 @@ impl Surface {
             return self.refine_on_triangles(q, v);
         };
         let m = mesh.slices(&self.points);
-        if let Some((last, t, margin)) = hint.last {
-            let moved = (q - last).norm();
-            let [a, b, c] = m.triangles[t as usize].map(|i| m.points[i as usize]);
-            let p = closest_point_on_triangle(q, &a, &b, &c);
-            let d = (q - p).norm();
-            // Every other triangle is at least `margin − moved` away, and the search would have
-            // kept the vertex only if no triangle came strictly nearer.
-            if d < v.distance && d + moved + HINT_SLACK < margin {
-                return Closest {
-                    point: p,
-                    normal: m.face_normals[t as usize],
-                    distance: d,
-                    vertex: v.vertex,
-                };
+        if let Some(k) = &hint.last {
+            let moved = (q - k.at).norm();
+            // The nearest kept triangle, and the next one's distance: a tie is left to the
+            // search, whose pick among equals is its own.
+            let (mut best, mut second) = ((f64::INFINITY, 0u32, *q), f64::INFINITY);
+            for &t in &k.ids[..usize::from(k.len)] {
+                let [a, b, c] = m.triangles[t as usize].map(|i| m.points[i as usize]);
+                let p = closest_point_on_triangle(q, &a, &b, &c);
+                let d = (q - p).norm();
+                if d < best.0 {
+                    second = best.0;
+                    best = (d, t, p);
+                } else if d < second {
+                    second = d;
+                }
+            }
+            // Every other triangle is at least `bound − moved` away. The search keeps the
+            // vertex unless a triangle comes strictly nearer.
+            if best.0.min(v.distance) + moved + HINT_SLACK < k.bound {
+                if best.0 >= v.distance {
+                    return v;
+                }
+                if best.0 < second {
+                    return Closest {
+                        point: best.2,
+                        normal: m.face_normals[best.1 as usize],
+                        distance: best.0,
+                        vertex: v.vertex,
+                    };
+                }
             }
         }
-        let (best, next) = m.search_with_margin(mesh, q, v);
-        hint.last = next.map(|(t, margin)| (*q, t, margin));
+        let (best, near) = m.search_with_margin(mesh, q, v);
+        hint.last = Some(near);
         best
     }
 
@@ -854,44 +889,70 @@ struct MeshSlices<'a> {
 
 impl MeshSlices<'_> {
     /// The exact closest point from `v`, the nearest vertex (as `Surface::refine_on_triangles`
-    /// finds it), and, when a triangle is closest, that triangle and a lower bound on every
-    /// other's distance: the distance of the nearest other triangle within [`HINT_REACH`] of
-    /// the closest, or the closest's distance plus that reach.
+    /// finds it), and the triangles within [`HINT_REACH`] beyond it with the bound on every
+    /// other's distance ([`NearTriangles`]).
     fn search_with_margin(
         &self,
         mesh: &Mesh,
         q: &Point3<f64>,
         v: Closest,
-    ) -> (Closest, Option<(u32, f64)>) {
-        // (best so far, its triangle, the nearest other triangle's distance so far)
-        let mut s = (v, None::<u32>, f64::INFINITY);
-        let consider = |s: &mut (Closest, Option<u32>, f64), t: u32| {
+    ) -> (Closest, NearTriangles) {
+        /// The nearest triangles seen, ascending: one more than a hint keeps, so that the
+        /// first one left out bounds every other.
+        struct Search {
+            best: Closest,
+            near: [(f64, u32); NEAR_TRIANGLES + 1],
+            len: usize,
+        }
+        impl Search {
+            /// How far a triangle can be and still count: within the reach of the closest
+            /// point, and nearer than the last of a full list.
+            fn cap(&self) -> f64 {
+                let reach = self.best.distance + HINT_REACH;
+                if self.len == NEAR_TRIANGLES + 1 {
+                    reach.min(self.near[NEAR_TRIANGLES].0)
+                } else {
+                    reach
+                }
+            }
+        }
+        let mut s = Search {
+            best: v,
+            near: [(f64::INFINITY, 0); NEAR_TRIANGLES + 1],
+            len: 0,
+        };
+        let consider = |s: &mut Search, t: u32| {
             // The hierarchy's leaves hold the nearest vertex's triangles again.
-            if s.1 == Some(t) {
+            if s.near[..s.len].iter().any(|&(_, u)| u == t) {
                 return;
             }
+            let cap = s.cap();
             let [gx, gy, gz, r] = self.spheres[t as usize];
             let (dx, dy, dz) = (q.x - gx, q.y - gy, q.z - gz);
-            let reach = r + s.2.min(s.0.distance + HINT_REACH);
+            let reach = r + cap;
             if dx * dx + dy * dy + dz * dz >= reach * reach {
                 return;
             }
             let [a, b, c] = self.triangles[t as usize].map(|i| self.points[i as usize]);
             let p = closest_point_on_triangle(q, &a, &b, &c);
             let d = (q - p).norm();
-            if d < s.0.distance {
-                if s.1.is_some() {
-                    s.2 = s.2.min(s.0.distance);
-                }
-                s.0 = Closest {
+            if d < s.best.distance {
+                s.best = Closest {
                     point: p,
                     normal: self.face_normals[t as usize],
                     distance: d,
-                    vertex: s.0.vertex,
+                    vertex: s.best.vertex,
                 };
-                s.1 = Some(t);
-            } else {
-                s.2 = s.2.min(d);
+            }
+            if d < cap {
+                // Insert in order; a full list drops its last.
+                let mut i = s.len.min(NEAR_TRIANGLES);
+                while i > 0 && s.near[i - 1].0 > d {
+                    s.near[i] = s.near[i - 1];
+                    i -= 1;
+                }
+                s.near[i] = (d, t);
+                s.len = (s.len + 1).min(NEAR_TRIANGLES + 1);
             }
         };
         let lo = mesh.offsets[v.vertex as usize] as usize;
@@ -903,13 +964,27 @@ impl MeshSlices<'_> {
             q,
             &mut s,
             |s| {
-                let b = s.2.min(s.0.distance + HINT_REACH);
+                let b = s.cap();
                 b * b
             },
             consider,
         );
-        let (best, t, second) = s;
-        (best, t.map(|t| (t, second.min(best.distance + HINT_REACH))))
+        // Every triangle the search left out of its list was at least its cap away when it
+        // was seen, and the cap only shrinks.
+        let bound = s.cap();
+        let mut near = NearTriangles {
+            at: *q,
+            ids: [0; NEAR_TRIANGLES],
+            len: 0,
+            bound,
+        };
+        for &(d, t) in s.near[..s.len].iter().take(NEAR_TRIANGLES) {
+            if d < bound {
+                near.ids[usize::from(near.len)] = t;
+                near.len += 1;
+            }
+        }
+        (s.best, near)
     }
 
     #[inline]
@@ -1109,8 +1184,8 @@ mod tests {
     }
 
     /// A hinted query (each form) answers what the plain one answers, bit for bit, over a walk
-    /// of small steps (ICP's iterations) and jumps (a restart); and small steps are answered
-    /// from the hint (left as it was) rather than by a search (which renews it).
+    /// of small steps (ICP's iterations) and jumps (a restart); and most steps of up to 0.1 mm
+    /// are answered from the hint (left as it was) rather than by a search (which renews it).
     #[test]
     fn a_hinted_query_answers_as_the_plain_one_and_small_steps_keep_the_hint() {
         use rand::{RngExt, SeedableRng};
@@ -1119,6 +1194,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let (mut kept, mut steps) = (0, 0);
         let (mut near_kept, mut near_steps) = (0, 0);
+        let (mut mid_kept, mut mid_steps) = (0, 0);
         for _ in 0..100 {
             let mut q = Point3::new(
                 rng.random_range(0.004..0.024),
@@ -1153,9 +1229,13 @@ mod tests {
                     s.distance_to_surface(&q)
                 );
                 s.closest_hinted(&q, Matching::Triangles, &mut hint);
-                if step < 1e-5 && before.last.is_some() {
+                if step < 1e-5 && before.last.is_some_and(|k| k.len > 0) {
                     steps += 1;
                     kept += usize::from(hint.last == before.last);
+                }
+                if step == 1e-4 && before.last.is_some() {
+                    mid_steps += 1;
+                    mid_kept += usize::from(hint.last == before.last);
                 }
                 if step < 1e-5 && before.near.is_some_and(|n| n.bound > 0.0) {
                     near_steps += 1;
@@ -1163,9 +1243,15 @@ mod tests {
                 }
             }
         }
+        // With the closest triangle alone for a certificate: 46% of the small steps and 18% of
+        // the 0.1 mm ones (a point's neighbour across the nearest edge is barely farther).
         assert!(
-            kept * 3 > steps,
+            kept * 2 > steps,
             "{kept} of {steps} small steps kept their hint"
+        );
+        assert!(
+            mid_kept * 2 > mid_steps,
+            "{mid_kept} of {mid_steps} steps of 0.1 mm kept their hint"
         );
         assert!(
             near_kept * 3 > near_steps * 2,
