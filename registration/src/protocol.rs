@@ -21,7 +21,7 @@ use crate::geometry::{centroid, principal_spreads, rotation_about, transform_dif
 use crate::icp::{IcpOptions, IcpOutcome, icp};
 use crate::landmarks::{Preregistration, preregister};
 use crate::restarts::{Minimum, Restarts, Schedule, explore};
-use crate::surface::{Closest, Hint, Surface};
+use crate::surface::{Closest, Hint, Matching, Surface};
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -169,7 +169,8 @@ pub struct Registration {
     pub model_from_data: Isometry3<f64>,
     /// RMS residual of the inliers at the final estimate, metres.
     pub rms: f64,
-    /// RMS residual of all data at the initial transform, metres.
+    /// RMS residual of all data at the initial transform, matched to the nearest vertices,
+    /// metres.
     pub rms_initial: f64,
     /// The estimate before outlier elimination (after ICP and restarts).
     pub model_from_data_before_outliers: Isometry3<f64>,
@@ -325,17 +326,19 @@ fn at_pose(
     at
 }
 
-/// Each point's residual at `t` as the metric measures it (see [`crate::icp::residual`]).
+/// Each point's residual at `t` as the metric measures it (see [`crate::icp::residual`]),
+/// matched by `matching`.
 fn residuals(
     surface: &Surface,
     data: &[Point3<f64>],
     t: &Isometry3<f64>,
-    opts: &Options,
+    metric: crate::icp::Metric,
+    matching: Matching,
 ) -> Vec<f64> {
     data.iter()
         .map(|d| {
             let p = t * d;
-            crate::icp::residual(opts.icp.metric, &p, &surface.closest(&p, opts.icp.matching))
+            crate::icp::residual(metric, &p, &surface.closest(&p, matching))
         })
         .collect()
 }
@@ -397,7 +400,14 @@ pub fn register(
     timing.preregistration = t0.elapsed().as_secs_f64();
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let all = vec![true; data.len()];
-    let rms_initial = rms_of(&residuals(surface, data, &init_t, opts), &all);
+    // Matched to the nearest vertices: the start is millimetres off, where an exact search of
+    // the triangles costs ~2.5 µs a point (a fifth of a millisecond for 100 points, as much as
+    // the first ICP run) and moves this RMS by a few micrometres (the bundled registrations
+    // from their landmarks: 2–7 µm of 1.5–1.6 mm).
+    let rms_initial = rms_of(
+        &residuals(surface, data, &init_t, opts.icp.metric, Matching::Vertices),
+        &all,
+    );
 
     let mut minima = Vec::new();
     // The answer's trimmed score in the search (what the minima's scores compare with).
@@ -620,13 +630,18 @@ pub fn register(
                 let f = if let Some(f) = f.filter(|f| plausible(f, &m.model_from_data)) {
                     f
                 } else {
-                    crate::envelope::score_at(
-                        surface,
-                        &inliers,
-                        &m.model_from_data,
-                        opts.icp.matching,
-                        e,
-                    )
+                    // A minimum too far behind to be a rival is scored on the vertices, as the
+                    // search scored it: at a wrong pose most points are millimetres off, where
+                    // an exact search of the triangles costs 3–5 µs a point (half a millisecond
+                    // for the bundled femur's one such minimum, a sixth of its protocol), and
+                    // the score moves by hundredths of a percent (14.938 → 14.944 times the
+                    // answer's) where the verdict's line is 1.5.
+                    let matching = if refit {
+                        opts.icp.matching
+                    } else {
+                        Matching::Vertices
+                    };
+                    crate::envelope::score_at(surface, &inliers, &m.model_from_data, matching, e)
                 };
                 m.model_from_data = f.model_from_data;
                 m.score = f.score;

@@ -206,7 +206,7 @@ pub struct ResultReport {
     pub robot_from_ct: RowsMm,
     /// RMS distance of the inliers to the model, mm.
     pub rms_mm: f64,
-    /// RMS distance of all data at the initial transform, mm.
+    /// RMS residual of all data at the initial transform, matched to the nearest vertices, mm.
     pub rms_initial_mm: f64,
     /// RMS of all data after ICP and restarts, before outlier elimination, mm.
     pub rms_before_outliers_mm: f64,
