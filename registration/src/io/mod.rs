@@ -127,6 +127,13 @@ pub fn read_model_points(path: &Path) -> Result<Vec<Point3<f64>>, String> {
 
 /// Reads a bone model (PLY, STL, CSV or XYZ), millimetres in the file, metres out.
 pub fn read_model(path: &Path) -> Result<Model, Error> {
+    // A binary STL is welded as it is read, never whole in memory (`stl::read_binary`).
+    if matches!(kind_of(path)?, Kind::Stl)
+        && let Some(mut model) = stl::read_binary(path)?
+    {
+        finish_points(path, &mut model.points)?;
+        return Ok(model);
+    }
     parse_model(path, &read_bytes(path)?)
 }
 

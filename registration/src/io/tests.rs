@@ -208,6 +208,36 @@ fn stl_errors() {
     assert!(err("empty.stl", b"").contains("empty"));
 }
 
+/// A binary STL longer than one chunk of the streaming reader reads as its bytes parse, and
+/// a bad facet in a later chunk is named by its number.
+#[test]
+fn a_binary_stl_read_in_chunks_is_the_stl_parsed_whole() {
+    // A strip of 3,000 facets over 1,502 vertices: two chunks and part of a third.
+    let facets: Vec<[[f32; 3]; 3]> = (0..3000)
+        .map(|k| {
+            let (i, up) = ((k / 2) as f32, k % 2 == 1);
+            let z = 0.01 * (i * 0.3).sin();
+            if up {
+                [[i, 0.0, z], [i + 1.0, 10.0, z], [i, 10.0, z]]
+            } else {
+                [[i, 0.0, z], [i + 1.0, 0.0, z], [i + 1.0, 10.0, z]]
+            }
+        })
+        .collect();
+    let bytes = binary_stl(&facets);
+    let path = tmp("strip.stl", &bytes);
+    let read = read_model(&path).unwrap();
+    assert_eq!(read, parse_model(&path, &bytes).unwrap());
+    assert_eq!(read.triangles.as_ref().map(Vec::len), Some(3000));
+    let mut bad = facets;
+    bad[2900][1][2] = f32::INFINITY;
+    let e = err("bad-strip.stl", &binary_stl(&bad));
+    assert!(
+        e.contains("facet 2900 vertex 1") && e.contains("not finite"),
+        "{e}"
+    );
+}
+
 #[test]
 fn csv_and_xyz_with_headers_and_comments() {
     let p = tmp(
