@@ -152,7 +152,8 @@ pub struct Timing {
     pub icp: f64,
     /// Restarts after the first ICP.
     pub restarts: f64,
-    /// Outlier elimination and the registrations after it.
+    /// Outlier elimination (from the distances at the search's answer) and the registrations
+    /// after it.
     pub outliers: f64,
     /// The envelope stage.
     pub envelope: f64,
@@ -433,8 +434,10 @@ pub fn register(
         }
     };
     let before = best.model_from_data;
+    let t0 = Instant::now();
     // The plain RMS there (the exploration's is trimmed) and the distances the outlier rule
-    // starts from, from one search per point.
+    // starts from, from one search per point (timed with the outlier stage: on a mesh, the
+    // first exact search of every point is a sixth of the protocol).
     // Each point's last exact triangle query, carried from stage to stage: the pose moves by
     // micrometres between them (`Surface::closest_hinted`).
     let mut hints = vec![Hint::default(); data.len()];
@@ -443,7 +446,6 @@ pub fn register(
     let rms_before_outliers = best.rms;
     let mut d: Vec<f64> = at.signed.iter().map(|x| x.abs()).collect();
 
-    let t0 = Instant::now();
     // The schedule's outlier rounds match vertices, as its search did; its last run matches
     // as asked (triangles on a mesh).
     let round_icp = match opts.restarts {
