@@ -83,6 +83,23 @@ mod joint_position_limit {
         assert!(d.active.contains(Reason::JointPositionLimit) && d.outcome.is_stop());
     }
 
+    /// A joint read past its hard limit (a wrapped encoder, a reading in the wrong unit)
+    /// cannot be where the arm was released to, the margin inside: the arm is not following,
+    /// and the stop powers the drives off rather than holding them on that reading.
+    #[test]
+    fn measured_beyond_the_hard_limit_while_released_inside_powers_off() {
+        for ctx in [MotionContext::Idle, MotionContext::Rapid] {
+            let mut rig = rig_at(wide(), [0.5, 0.0, 0.12, 0.0, 0.0, 0.0]);
+            let q = *rig.gate.released_q();
+            let mut i = rig.input(ctx, q);
+            i.q_measured_rad[0] = 1.2;
+            let d = rig.step(&i).decision;
+            assert!(d.active.contains(Reason::JointPositionLimit), "{d:?}");
+            assert!(d.active.contains(Reason::TrackingError), "{d:?}");
+            assert_eq!(d.outcome, Outcome::Stop(StopCategory::Cat0), "{d:?}");
+        }
+    }
+
     #[test]
     fn jog_may_move_back_inside_but_not_further_out() {
         let inside_margin = [0.97, 0.0, 0.12, 0.0, 0.0, 0.0];

@@ -112,11 +112,17 @@ impl Gate {
         r.insert_if(!finite, Reason::NonFiniteMeasurement);
         r.insert_if(!fresh, Reason::MeasurementStale);
         r.insert_if(finite && !in_range, Reason::JointPositionLimit);
-        self.measured_ok = finite && fresh && in_range;
+        // A reading past the hard limits is still a reading: the arm is somewhere, and every
+        // check of where it is and how it moves applies to it. (It cannot be where a released
+        // setpoint is — those stay the margin inside the limits — so it trips the tracking
+        // check, a category 0 stop, not the powered hold of the limit alone: a servo closing
+        // its loop on a wrapped encoder must not be left powered and unwatched.)
+        let usable = finite && fresh;
+        self.measured_ok = usable && in_range;
         if self.measured_ok {
             self.q_measured = q;
         }
-        if self.measured_ok {
+        if usable {
             let pose = kin.robot_from_tool(&q);
             if super::motion::pose_is_finite(&pose) {
                 self.measured_pose = Some(pose);
@@ -133,7 +139,7 @@ impl Gate {
             r.insert_if(fast, Reason::MeasuredJointVelocity);
         }
         if !self.initialised {
-            if let Some(pose) = self.measured_pose {
+            if let Some(pose) = self.measured_pose.filter(|_| self.measured_ok) {
                 self.q_prev = q;
                 self.v_prev = [0.0; JOINTS];
                 self.pose_prev = pose;
@@ -141,7 +147,7 @@ impl Gate {
                 self.initialised = true;
             }
             r.insert_if(!self.initialised, Reason::StartUp);
-        } else if self.measured_ok {
+        } else if usable {
             // Powered, the drives must follow the command; powered off, the command follows the
             // arm, so the error is how far the arm moved in one cycle (it must be at rest to
             // reset).
