@@ -258,6 +258,9 @@ impl Default for GateConfig {
                 gravity_robot_m_s2: Vector3::new(0.0, 0.0, -9.81),
                 max_bias_force_n: 60.0,
                 max_bias_torque_nm: 6.0,
+                // Above the controller's own line for keeping the bias on entering jog
+                // (`JOG_LOADED_N`, 10 N), below the cutting and jog stops (40 N, 80 N).
+                max_retare_load_n: 15.0,
             },
             freshness: Freshness {
                 wrench_max_age_cycles: 20,
@@ -531,7 +534,8 @@ impl GateConfig {
             "must be finite with a unit rotation",
         )?;
         positive(t.max_bias_force_n, "tool.max_bias_force_n")?;
-        positive(t.max_bias_torque_nm, "tool.max_bias_torque_nm")
+        positive(t.max_bias_torque_nm, "tool.max_bias_torque_nm")?;
+        positive(t.max_retare_load_n, "tool.max_retare_load_n")
     }
 }
 

@@ -29,6 +29,11 @@ pub struct ToolLoad {
     pub max_bias_force_n: f64,
     /// Largest bias torque a tare may find, N·m.
     pub max_bias_torque_nm: f64,
+    /// Largest contact force the current bias reads that a new tare may absorb, N: sensor
+    /// drift, not a load. Above it the tool is held against something (the burr stalled in the
+    /// bone, a hand on the tool), and a bias taken then would read the load's release as a
+    /// pull toward it — a jog would drive the burr back in by itself.
+    pub max_retare_load_n: f64,
 }
 
 /// The compensation model and the current bias.
@@ -81,8 +86,9 @@ impl WrenchModel {
     }
 
     /// Takes the bias from a reading with the tool free at this pose. Refuses a non-finite
-    /// reading or a bias beyond the configured maximum (someone is touching the tool, or the
-    /// sensor is faulty); the previous bias is kept then.
+    /// reading, a bias beyond the configured maximum (someone is touching the tool, or the
+    /// sensor is faulty), and, once tared, a reading in which the current bias sees a contact
+    /// force above [`ToolLoad::max_retare_load_n`]; the previous bias is kept then.
     pub fn tare(
         &mut self,
         measured_sensor: &Wrench,
@@ -91,6 +97,17 @@ impl WrenchModel {
         if !measured_sensor.is_finite() {
             return Err(SafetyError::TareRefused {
                 problem: "the wrench is not finite",
+            });
+        }
+        if self.tared
+            && self
+                .contact_sensor(measured_sensor, robot_from_tool)
+                .force_n
+                .norm()
+                > self.load.max_retare_load_n
+        {
+            return Err(SafetyError::TareRefused {
+                problem: "the tool is loaded (the current bias reads a contact force): free it first",
             });
         }
         let w = self.weight_sensor(robot_from_tool);
@@ -171,6 +188,7 @@ mod tests {
             gravity_robot_m_s2: Vector3::new(0.0, 0.0, -9.81),
             max_bias_force_n: 40.0,
             max_bias_torque_nm: 4.0,
+            max_retare_load_n: 15.0,
         }
     }
 
@@ -253,5 +271,33 @@ mod tests {
         m.tare(&Wrench::zero(), &pose).unwrap();
         let c = m.contact_robot(&Wrench::zero(), &pose);
         assert_relative_eq!(c.force_n, Vector3::zeros(), epsilon = 1e-12);
+    }
+
+    /// Once tared, a tare refuses a reading the bias sees as a load (the burr stalled against
+    /// the bone after a cutting stop: 30 N), which would otherwise become the bias, and takes
+    /// one that is drift (5 N).
+    #[test]
+    fn a_new_tare_refuses_to_absorb_a_load_and_takes_drift() {
+        let mut m = WrenchModel::new(load());
+        let pose =
+            Isometry3::from_parts(Translation3::new(0.4, 0.0, 0.3), UnitQuaternion::identity());
+        let bias = Wrench {
+            force_n: Vector3::new(3.0, -2.0, 5.0),
+            torque_nm: Vector3::zeros(),
+        };
+        m.tare(&reading(&m, &pose, &Wrench::zero(), &bias), &pose)
+            .unwrap();
+        let push = |n: f64| Wrench {
+            force_n: Vector3::new(0.0, 0.0, n),
+            torque_nm: Vector3::zeros(),
+        };
+        let loaded = reading(&m, &pose, &push(30.0), &bias);
+        assert!(m.tare(&loaded, &pose).is_err());
+        let c = m.contact_robot(&loaded, &pose);
+        assert_relative_eq!(c.force_n.z, 30.0, epsilon = 1e-9);
+        let drift = reading(&m, &pose, &push(5.0), &bias);
+        m.tare(&drift, &pose).unwrap();
+        let c = m.contact_robot(&drift, &pose);
+        assert_relative_eq!(c.force_n, Vector3::zeros(), epsilon = 1e-9);
     }
 }
