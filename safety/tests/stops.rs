@@ -239,6 +239,27 @@ fn after_power_off_the_reset_resumes_from_where_the_arm_is() {
     }
 }
 
+/// After a power-off the arm coasts on its brakes; a reset waits until it is still (every
+/// joint within the velocity estimate's margin), then resumes from where it is.
+#[test]
+fn after_power_off_the_reset_waits_for_the_arm_to_be_still() {
+    let mut rig = moving_arm(arm_cfg());
+    run_stop(&mut rig, |i| i.estop_pressed = true);
+    let margin = arm_cfg().measured.velocity_margin_rad_s;
+    for (speed, still) in [(0.8, false), (1.01 * margin, false), (0.99 * margin, true)] {
+        let q = *rig.gate.released_q();
+        let mut i = rig.input(MotionContext::Idle, q);
+        i.qd_measured_rad_s[1] = speed;
+        rig.step(&i);
+        let reset = rig.gate.reset();
+        if still {
+            reset.unwrap();
+        } else {
+            assert_eq!(reset, Err(SafetyError::StopInProgress), "at {speed} rad/s");
+        }
+    }
+}
+
 #[test]
 fn the_estop_category_is_configurable_to_1() {
     let mut cfg = arm_cfg();

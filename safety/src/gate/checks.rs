@@ -119,6 +119,10 @@ impl Gate {
         // its loop on a wrapped encoder must not be left powered and unwatched.)
         let usable = finite && fresh;
         self.measured_ok = usable && in_range;
+        self.measured_still = usable
+            && qd
+                .iter()
+                .all(|v| v.abs() <= self.cfg.measured.velocity_margin_rad_s);
         if self.measured_ok {
             self.q_measured = q;
         }

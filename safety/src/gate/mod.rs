@@ -86,6 +86,9 @@ pub struct Gate {
     initialised: bool,
     q_measured: Joints,
     measured_ok: bool,
+    /// Whether the last usable measurement had every joint slower than the velocity
+    /// estimate's margin (a reset after a power-off waits for it).
+    measured_still: bool,
     /// Tool pose of this cycle's measurement (forward kinematics of the measured joints).
     measured_pose: Option<Isometry3<f64>>,
     /// This cycle's tracking error and measured clearance, for the decision.
@@ -124,6 +127,7 @@ impl Gate {
             initialised: false,
             q_measured: [0.0; JOINTS],
             measured_ok: false,
+            measured_still: false,
             measured_pose: None,
             tracking_m: None,
             measured_clearance_m: None,
@@ -203,9 +207,10 @@ impl Gate {
         self.commit(input, dt, &released, active, force, &geo)
     }
 
-    /// Clears a latched stop. Refused while the stopping motion runs, and while any condition
-    /// of the last cycle is still active (the reason is returned). After a power-off stop the
-    /// gate resumes from the measured position.
+    /// Clears a latched stop. Refused while the stopping motion runs (after a power-off: until
+    /// the arm is still, every joint within the velocity estimate's margin), and while any
+    /// condition of the last cycle is still active (the reason is returned). After a power-off
+    /// stop the gate resumes from the measured position.
     pub fn reset(&mut self) -> Result<(), SafetyError> {
         let Some(stop) = self.stop else {
             return Ok(());
@@ -218,6 +223,11 @@ impl Gate {
         }
         if !self.initialised {
             return Err(SafetyError::ResetRefused(Reason::StartUp));
+        }
+        // After a power-off the arm coasts on its brakes: powered again while it still moves,
+        // the hold at the last measured position would be a step, and a tracking stop again.
+        if stop.category != StopCategory::Cat2 && !self.measured_still {
+            return Err(SafetyError::StopInProgress);
         }
         self.stop = None;
         self.v_prev = [0.0; JOINTS];
