@@ -413,6 +413,52 @@ mod keep_out_zone {
         assert_clear(&d, Reason::KeepOutZone);
         assert!(d.clearance_m.unwrap() < 1e-6);
     }
+
+    /// A burr 6 mm inside one zone may jog out of it, but not into the next zone on its way
+    /// (each zone's own "no deeper", not the least clearance of all: that one improves as the
+    /// burr leaves the first zone, whatever it enters).
+    #[test]
+    fn jog_out_of_one_zone_may_not_enter_the_next() {
+        let zones = |both: bool| {
+            let mut c = gantry_config();
+            for y in [0.0, 0.02].into_iter().take(if both { 2 } else { 1 }) {
+                let zone = KeepOut::Sphere {
+                    centre_m: Vector3::new(0.4, y, 0.12),
+                    radius_m: 0.01,
+                };
+                c.keep_out.push(zone).unwrap();
+            }
+            c
+        };
+        // 0.5 mm short of the second zone (the 3 mm burr, the 10 mm ball), 6.5 mm inside the
+        // first; jogged along +y at up to 10 mm/s for 0.3 s.
+        let edge = 0.02 - 0.013;
+        let start: Joints = [0.4, edge - 5e-4, 0.12, 0.0, 0.0, 0.0];
+        let jog = MotionContext::Jog(JogMode::Free);
+        let run = |both: bool| {
+            let mut rig = rig_at(zones(both), start);
+            let mut last = None;
+            for _ in 0..300 {
+                let d = step(&mut rig, jog, xyz(0.0, 1e-5, 0.0));
+                last = Some(d);
+                if d.outcome.is_stop() {
+                    break;
+                }
+            }
+            last.unwrap()
+        };
+        let one = run(false);
+        assert!(
+            !one.outcome.is_stop() && one.q_rad[1] > edge + 1e-3,
+            "{one:?}"
+        );
+        let two = run(true);
+        assert_stop(&two, Reason::KeepOutZone);
+        assert!(
+            two.q_rad[1] <= edge + 1e-9,
+            "entered the second zone: {two:?}"
+        );
+    }
 }
 
 mod cut_plane {

@@ -5,6 +5,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+use super::motion::Limit;
 use super::{Gate, Geometry};
 use crate::command::DriveState;
 use crate::input::{GateInput, MotionContext};
@@ -193,31 +194,30 @@ impl Gate {
         }
         let tol = self.cfg.measured.position_tolerance_m;
         let now = self.raw_clearances(&pose.translation.vector, geo);
-        let least = now.iter().copied().fold(f64::INFINITY, f64::min);
+        let least = now.min();
         self.measured_clearance_m = least.is_finite().then_some(least);
         // Within the tolerance of every limit: nothing to compare (the usual case).
         if least >= -tol {
             return r;
         }
         let was = self.raw_clearances(&self.pose_prev.translation.vector, geo);
-        let reasons = [
-            Reason::MeasuredOutsideLimits,
-            Reason::MeasuredOutsideLimits,
-            Reason::MeasuredBeyondConstraint,
-            Reason::MeasuredBeyondConstraint,
-            Reason::MeasuredInBone,
-        ];
-        for ((c, c_rel), reason) in now.iter().zip(was.iter()).zip(reasons) {
-            if *c == f64::INFINITY {
+        // Each zone and each bone against its own released clearance.
+        for ((c, kind), (c_rel, _)) in now.each().zip(was.each()) {
+            if c == f64::INFINITY {
                 continue;
             }
+            let reason = match kind {
+                Limit::Workspace | Limit::KeepOut => Reason::MeasuredOutsideLimits,
+                Limit::Plane | Limit::Boundary => Reason::MeasuredBeyondConstraint,
+                Limit::Bone => Reason::MeasuredInBone,
+            };
             // The tolerance about the released burr, or about the limit when the released burr
             // is inside it: continuous, so that a burr rising back in (a retreat from below a
             // moved plane) is not stopped where the released burr crosses the tolerance and
             // the measured one, a servo lag behind, has not yet.
             let threshold = c_rel.min(0.0) - tol;
             // NaN (not expected: the measurement is checked finite) counts as a violation.
-            r.insert_if(c.is_nan() || *c < threshold, reason);
+            r.insert_if(c.is_nan() || c < threshold, reason);
         }
         r
     }

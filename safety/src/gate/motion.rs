@@ -26,10 +26,12 @@ use nalgebra::{Isometry3, Vector3};
 
 use super::{Gate, Geometry, Released};
 use crate::command::DriveState;
+use crate::config::MAX_KEEP_OUT;
 use crate::decision::Outcome;
 use crate::input::{GateInput, MotionContext};
 use crate::reason::{Reason, ReasonSet, StopCategory};
 use crate::types::{JOINTS, Joints, ToolKinematics};
+use crate::volume::MAX_BONES;
 
 /// Relative slack of limit comparisons (floating-point rounding of exact-at-limit values).
 const SLACK: f64 = 1e-9;
@@ -43,34 +45,50 @@ pub(crate) fn pose_is_finite(p: &Isometry3<f64>) -> bool {
         && p.rotation.coords.iter().all(|v| v.is_finite())
 }
 
-/// Clearances of the burr to each geometric limit of a context, m (∞ when it does not apply).
-/// `bone` is already a margin: the smallest over the bone volumes, their planned cuts allowed
-/// to within the cut tolerance.
+/// Clearances of the burr to each geometric limit of a context, m (∞ where one does not
+/// apply): each keep-out zone and each bone volume its own, so that "no deeper" holds for
+/// every one of them (a burr inside one zone, or one bone, may not go into the next by as much
+/// as it leaves the first). A bone's is a margin: its planned cuts allowed to within the cut
+/// tolerance (exactly, for the measured burr's check).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Clearances {
     workspace: f64,
-    keep_out: f64,
+    keep_out: [f64; MAX_KEEP_OUT],
     plane: f64,
     boundary: f64,
-    bone: f64,
+    bone: [f64; MAX_BONES],
+}
+
+/// The kind of limit a clearance is to (see [`Clearances::each`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Limit {
+    Workspace,
+    KeepOut,
+    Plane,
+    Boundary,
+    Bone,
 }
 
 impl Clearances {
     /// No limit anywhere (what a non-jog check compares with: only jog looks at `before`).
     const NONE: Clearances = Clearances {
         workspace: f64::INFINITY,
-        keep_out: f64::INFINITY,
+        keep_out: [f64::INFINITY; MAX_KEEP_OUT],
         plane: f64::INFINITY,
         boundary: f64::INFINITY,
-        bone: f64::INFINITY,
+        bone: [f64::INFINITY; MAX_BONES],
     };
 
+    /// Every limit's clearance with its kind, in a fixed order (zones and bones by index).
+    pub(super) fn each(&self) -> impl Iterator<Item = (f64, Limit)> + '_ {
+        std::iter::once((self.workspace, Limit::Workspace))
+            .chain(self.keep_out.iter().map(|c| (*c, Limit::KeepOut)))
+            .chain([(self.plane, Limit::Plane), (self.boundary, Limit::Boundary)])
+            .chain(self.bone.iter().map(|c| (*c, Limit::Bone)))
+    }
+
     pub(super) fn min(&self) -> f64 {
-        self.workspace
-            .min(self.keep_out)
-            .min(self.plane)
-            .min(self.boundary)
-            .min(self.bone)
+        self.each().map(|(c, _)| c).fold(f64::INFINITY, f64::min)
     }
 }
 
@@ -98,60 +116,42 @@ impl Eval {
 
 impl Gate {
     /// Clearances of a burr centre `p` to the workspace box, the keep-out zones and, when
-    /// given (already validated), the cut constraint and the bone volumes.
+    /// given (already validated), the cut constraint and the bone volumes (their planned cuts
+    /// allowed to within the cut tolerance).
     pub(super) fn clearances(&self, p: &Vector3<f64>, geo: &Geometry<'_>) -> Clearances {
-        let [workspace, keep_out, plane, boundary, _] = self.raw_clearances_except_bone(p, geo);
-        let r = self.cfg.burr_radius_m;
-        let tol = self.cfg.cut_tolerance_m;
-        let bone = geo
-            .bones
-            .iter()
-            .flatten()
-            .map(|v| v.margin(p, r, tol))
-            .fold(f64::INFINITY, f64::min);
-        Clearances {
-            workspace,
-            keep_out,
-            plane,
-            boundary,
-            bone,
-        }
+        self.clearances_allowing(p, geo, self.cfg.cut_tolerance_m)
     }
 
     /// The clearances of a burr at `p` as distances to each limit itself, 0 on it, ∞ where
-    /// none applies: workspace box, keep-out zones, cut plane, prism, bone volumes (their
-    /// planned cuts allowed exactly). What the measured burr is checked against.
-    pub(super) fn raw_clearances(&self, p: &Vector3<f64>, geo: &Geometry<'_>) -> [f64; 5] {
-        let mut c = self.raw_clearances_except_bone(p, geo);
-        let r = self.cfg.burr_radius_m;
-        c[4] = geo
-            .bones
-            .iter()
-            .flatten()
-            .map(|v| v.margin(p, r, 0.0))
-            .fold(f64::INFINITY, f64::min);
-        c
+    /// none applies, the bone volumes' planned cuts allowed exactly. What the measured burr is
+    /// checked against.
+    pub(super) fn raw_clearances(&self, p: &Vector3<f64>, geo: &Geometry<'_>) -> Clearances {
+        self.clearances_allowing(p, geo, 0.0)
     }
 
-    fn raw_clearances_except_bone(&self, p: &Vector3<f64>, geo: &Geometry<'_>) -> [f64; 5] {
+    /// [`Gate::clearances`] with the bone volumes' planned cuts allowed to within `bone_tol`.
+    fn clearances_allowing(
+        &self,
+        p: &Vector3<f64>,
+        geo: &Geometry<'_>,
+        bone_tol: f64,
+    ) -> Clearances {
         let r = self.cfg.burr_radius_m;
-        let keep_out = self
-            .cfg
-            .keep_out
-            .iter()
-            .map(|z| z.wall(p, r).clearance_m)
-            .fold(f64::INFINITY, f64::min);
-        let (plane, boundary) = match geo.cut {
-            Some(c) => (c.plane_wall(p, r).clearance_m, c.boundary_clearance(p, r)),
-            None => (f64::INFINITY, f64::INFINITY),
-        };
-        [
-            self.cfg.workspace.inside_clearance(p),
-            keep_out,
-            plane,
-            boundary,
-            f64::INFINITY,
-        ]
+        let mut c = Clearances::NONE;
+        c.workspace = self.cfg.workspace.inside_clearance(p);
+        for (k, z) in c.keep_out.iter_mut().zip(&self.cfg.keep_out) {
+            *k = z.wall(p, r).clearance_m;
+        }
+        if let Some(cut) = geo.cut {
+            c.plane = cut.plane_wall(p, r).clearance_m;
+            c.boundary = cut.boundary_clearance(p, r);
+        }
+        for (k, v) in c.bone.iter_mut().zip(&geo.bones) {
+            if let Some(v) = v {
+                *k = v.margin(p, r, bone_tol);
+            }
+        }
+        c
     }
 
     /// Per-limit margins of `now` (≥ 0 passes): the clearance beyond the limit's threshold, or
@@ -165,17 +165,17 @@ impl Gate {
         let tol = self.cfg.cut_tolerance_m;
         let mut r = ReasonSet::EMPTY;
         let mut least = f64::INFINITY;
-        let limits = [
-            (now.workspace, before.workspace, 0.0, Reason::WorkspaceBox),
-            (now.keep_out, before.keep_out, 0.0, Reason::KeepOutZone),
-            (now.plane, before.plane, -tol, Reason::CutPlane),
-            (now.boundary, before.boundary, -tol, Reason::CutBoundary),
-            (now.bone, before.bone, 0.0, Reason::BoneVolume),
-        ];
-        for (n, b, threshold, reason) in limits {
+        for ((n, kind), (b, _)) in now.each().zip(before.each()) {
             if n == f64::INFINITY {
                 continue;
             }
+            let (threshold, reason) = match kind {
+                Limit::Workspace => (0.0, Reason::WorkspaceBox),
+                Limit::KeepOut => (0.0, Reason::KeepOutZone),
+                Limit::Plane => (-tol, Reason::CutPlane),
+                Limit::Boundary => (-tol, Reason::CutBoundary),
+                Limit::Bone => (0.0, Reason::BoneVolume),
+            };
             let mut m = n - threshold;
             if n - b > m {
                 m = n - b;
